@@ -1,0 +1,236 @@
+"""A scripted pick-and-place expert that can execute a perturbed grasp.
+
+The expert reads the task's reference grasp and placement waypoints, turns them into a TCP path
+(pre-grasp, descend, close, lift, transport, release, retreat) and converts the path into
+``pd_joint_pos`` targets with batched pytorch-kinematics IK. With a :class:`GraspNoise`, the
+*executed* grasp is the intended one composed with a random offset, while every later waypoint is
+still planned from the *intended* grasp, as a policy that does not know it grasped badly would:
+the grasp error is carried into the placement.
+
+The whole plan is computed at :meth:`ScriptedExpert.reset` (the scene is known and static until
+the grasp), so :meth:`ScriptedExpert.act` is a table lookup and the expert costs nothing per step.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from mani_skill.utils.structs.pose import Pose
+
+from ms_graspcorrect.kinematics import PandaIK
+
+from .grasp_noise import GraspNoise
+from .stock_tasks import grasp_spec
+
+OPEN, CLOSED = 1.0, -1.0
+
+
+@dataclass(frozen=True)
+class ExpertConfig:
+    """Timing and geometry of the expert's motions.
+
+    Attributes:
+        pregrasp_height: back-off (m) along the approach axis before descending to the grasp.
+        lift_height: how far (m) the grasped object is lifted before transport.
+        step_length: TCP travel (m) per control step on free moves.
+        descend_steps: control steps of the final descent; the hook's pre-grasp frame
+            (W = 10 steps before the grasp) falls inside it.
+        close_steps, release_steps, settle_steps: control steps holding still.
+        ik_spacing: TCP distance (m) between IK key points; joints are interpolated between.
+    """
+
+    pregrasp_height: float = 0.10
+    lift_height: float = 0.12
+    step_length: float = 0.012
+    descend_steps: int = 16
+    close_steps: int = 8
+    release_steps: int = 6
+    settle_steps: int = 4
+    ik_spacing: float = 0.02
+
+    def __post_init__(self):
+        if self.descend_steps < 11:
+            raise ValueError(f"descend_steps must be >= 11 (pre-grasp frame at W=10); got {self.descend_steps}")
+        for name in ("pregrasp_height", "lift_height", "step_length", "ik_spacing"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"ExpertConfig.{name} must be > 0; got {getattr(self, name)}")
+
+
+@dataclass
+class EpisodeResult:
+    """What one expert episode did. Tensors are per env (B,)."""
+
+    seed: int
+    success: np.ndarray
+    steps: int
+    seconds: float
+    grasp_step: int
+    ik_failed: np.ndarray
+    noise_offset: np.ndarray  # (B, 3) executed-grasp translation in the TCP frame (m)
+    noise_quat: np.ndarray  # (B, 4) executed-grasp rotation in the TCP frame (wxyz)
+    info: dict = field(default_factory=dict)
+
+
+class ScriptedExpert:
+    """Pick-and-place expert for this package's tasks and the supported stock ManiSkill tasks.
+
+    Args:
+        env: a ManiSkill env (wrapped or not) made with ``control_mode="pd_joint_pos"``.
+        noise: grasp perturbation; ``None`` or :meth:`GraspNoise.none` for the clean expert.
+        noise_seed: mixed with each episode's seed, so noise is reproducible per episode and
+            independent of the placement randomness.
+        config: motion timing.
+    """
+
+    def __init__(self, env, noise: GraspNoise | None = None, noise_seed: int = 0, config: ExpertConfig | None = None):
+        self.env = env.unwrapped
+        if self.env.control_mode != "pd_joint_pos":
+            raise ValueError(
+                f"ScriptedExpert drives the arm with joint targets; make the env with "
+                f"control_mode='pd_joint_pos' (got {self.env.control_mode!r})"
+            )
+        self.spec = grasp_spec(self.env)
+        self.noise = noise or GraspNoise.none()
+        self.noise_seed = int(noise_seed)
+        self.config = config or ExpertConfig()
+        self.ik = PandaIK(device=self.env.device)
+        self._plan: torch.Tensor | None = None
+        self._t = 0
+
+    # ------------------------------------------------------------------ planning
+    def reset(self, episode_seed: int) -> None:
+        """Plan the episode just reset with ``episode_seed`` (call right after ``env.reset``)."""
+        b = self.env.num_envs
+        rng = np.random.default_rng([self.noise_seed, int(episode_seed)])
+        offset, quat = self.noise.sample(rng, b)
+        self.noise_offset, self.noise_quat = offset.numpy(), quat.numpy()
+        intended = self.spec.reference_grasp()
+        noise = Pose.create_from_pq(p=offset.to(intended.device), q=quat.to(intended.device))
+        self._plan, self.ik_failed, ends = self._plan_from(intended, noise)
+        if self.ik_failed.any():
+            # A parallel-jaw grasp is the same grasp turned by pi about the approach axis; the
+            # other wrist turn is often reachable where the first is not (joint limits).
+            flip = Pose.create_from_pq(p=torch.zeros(1, 3), q=torch.tensor([[0.0, 0.0, 0.0, 1.0]])).to(intended.device)
+            failed = torch.as_tensor(self.ik_failed, device=intended.device)[:, None]
+            retry = Pose.create(torch.where(failed, (intended * flip).raw_pose, intended.raw_pose))
+            plan, ik_failed, retry_ends = self._plan_from(retry, noise)
+            if ik_failed.sum() < self.ik_failed.sum():
+                self._plan, self.ik_failed, ends = plan, ik_failed, retry_ends
+        self.grasp_step = ends[2]  # first control step with the gripper closing
+        self._t = 0
+
+    def _plan_from(self, intended: Pose, noise: Pose):
+        """Segments of the episode for an intended grasp and the noise composed onto it."""
+        executed = intended * noise
+        obj = self.spec.target_actor_pose
+        obj_to_tcp = obj.inv() * intended  # grasp as the policy believes it is
+        c = self.config
+        up = lambda pose, h: Pose.create_from_pq(  # noqa: E731 - world-z lift of a pose
+            p=pose.p + torch.tensor([0.0, 0.0, h], device=pose.p.device), q=pose.q)
+        back_off = Pose.create_from_pq(p=torch.tensor([[0.0, 0.0, -c.pregrasp_height]]))
+        # (target pose, steps or None for distance-based, gripper) per segment.
+        segments = [
+            (executed * back_off.to(executed.device), None, OPEN),
+            (executed, c.descend_steps, OPEN),
+            (executed, c.settle_steps, OPEN),
+            (executed, c.close_steps, CLOSED),
+            (up(intended, c.lift_height), None, CLOSED),
+        ]
+        for wp in self.spec.placement_waypoints():
+            segments.append((wp * obj_to_tcp, None, CLOSED))
+        release = segments[-1][0]
+        segments += [
+            (release, c.settle_steps, CLOSED),
+            (release, c.release_steps, OPEN),
+            (up(release, c.pregrasp_height), None, OPEN),
+            (up(release, c.pregrasp_height), c.settle_steps, OPEN),
+        ]
+        return self._joint_plan(segments)
+
+    def _joint_plan(self, segments) -> tuple[torch.Tensor, np.ndarray, list[int]]:
+        """(T, B, 8) joint/gripper targets, per-env IK failure, and the step each segment ends."""
+        agent = self.env.agent
+        base_inv = agent.robot.pose.inv()
+        qpos = agent.robot.get_qpos()[:, :7].to(self.ik.device)
+        tcp = base_inv * agent.tcp.pose
+        p_prev, q_prev = tcp.p.to(self.ik.device), tcp.q.to(self.ik.device)
+        steps, failed = [], torch.zeros(qpos.shape[0], dtype=torch.bool, device=self.ik.device)
+        ends = []
+        for target, n, grip in segments:
+            tb = base_inv * target
+            p1, q1 = tb.p.to(self.ik.device), tb.q.to(self.ik.device)
+            dist = float((p1 - p_prev).norm(dim=-1).max())
+            ang = float(_quat_angle(q_prev, q1).max())
+            if n is None:
+                n = max(4, math.ceil(max(dist / self.config.step_length, ang / 0.1)))
+            keys = max(1, math.ceil(max(dist / self.config.ik_spacing, ang / 0.2)))
+            q_keys = [qpos]
+            for j in range(1, keys + 1):
+                a = j / keys
+                res = self.ik.solve(p_prev + a * (p1 - p_prev), _slerp(q_prev, q1, a), q_keys[-1])
+                failed |= ~res.converged
+                q_keys.append(res.qpos)
+            for s in range(1, n + 1):
+                x = _smoothstep(s / n) * keys
+                i = min(int(x), keys - 1)
+                qs = q_keys[i] + (x - i) * (q_keys[i + 1] - q_keys[i])
+                steps.append(torch.cat([qs, torch.full_like(qs[:, :1], grip)], -1))
+            ends.append(len(steps))
+            qpos, p_prev, q_prev = q_keys[-1], p1, q1
+        return torch.stack(steps, 0).to(self.env.device), failed.cpu().numpy(), ends
+
+    # ------------------------------------------------------------------ acting
+    @property
+    def horizon(self) -> int:
+        if self._plan is None:
+            raise RuntimeError("call reset(episode_seed) after env.reset before acting")
+        return self._plan.shape[0]
+
+    def act(self, obs=None) -> torch.Tensor:
+        """The next (B, 8) action: 7 joint targets and the gripper command (+1 open, -1 closed)."""
+        t = min(self._t, self.horizon - 1)
+        self._t += 1
+        return self._plan[t]
+
+    def run_episode(self, seed: int, env=None) -> EpisodeResult:
+        """Reset ``env`` (default: the one given at construction) with ``seed`` and run the plan."""
+        env = env if env is not None else self.env
+        start = time.perf_counter()
+        env.reset(seed=seed)
+        self.reset(seed)
+        info = {}
+        for _ in range(self.horizon):
+            _, _, _, _, info = env.step(self.act())
+        success = info["success"].cpu().numpy().astype(bool)
+        return EpisodeResult(
+            seed=seed, success=success, steps=self.horizon, seconds=time.perf_counter() - start,
+            grasp_step=self.grasp_step, ik_failed=self.ik_failed, noise_offset=self.noise_offset,
+            noise_quat=self.noise_quat, info={k: v.cpu().numpy() for k, v in info.items() if torch.is_tensor(v)},
+        )
+
+
+def _smoothstep(x: float) -> float:
+    return x * x * (3 - 2 * x)
+
+
+def _quat_angle(q0: torch.Tensor, q1: torch.Tensor) -> torch.Tensor:
+    d = (q0 * q1).sum(-1).abs().clamp(max=1.0)
+    return 2 * torch.arccos(d)
+
+
+def _slerp(q0: torch.Tensor, q1: torch.Tensor, a: float) -> torch.Tensor:
+    d = (q0 * q1).sum(-1, keepdim=True)
+    q1 = torch.where(d < 0, -q1, q1)
+    d = d.abs().clamp(max=1.0)
+    theta = torch.arccos(d)
+    small = theta < 1e-4
+    s = torch.sin(theta).clamp(min=1e-8)
+    w0 = torch.where(small, 1 - a, torch.sin((1 - a) * theta) / s)
+    w1 = torch.where(small, torch.full_like(theta, a), torch.sin(a * theta) / s)
+    q = w0 * q0 + w1 * q1
+    return q / q.norm(dim=-1, keepdim=True)

@@ -1,0 +1,56 @@
+"""Success of each scripted expert, clean and at several grasp-noise levels.
+
+    ms-graspcorrect-experts --seeds 50 --noise-scales 0 0.5 1 1.5 --out results/experts
+
+Interrupt it at any time: rerunning the same command resumes. Shards (``--shard i --num-shards n``)
+write to the same or separate folders; concatenate their ``episodes.jsonl`` to merge.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import tyro
+
+from ms_graspcorrect import expert_eval
+from ms_graspcorrect.envs import STOCK_TASK_IDS
+from ms_graspcorrect.tasks import TASK_IDS
+
+
+@dataclass
+class Args:
+    tasks: tuple[str, ...] = TASK_IDS + STOCK_TASK_IDS
+    """Task ids to evaluate."""
+    seeds: int = 50
+    """Number of placement seeds per task and noise level."""
+    first_seed: int = 0
+    """Seeds are first_seed .. first_seed + seeds - 1."""
+    noise_scales: tuple[float, ...] = (0.0, 0.5, 1.0, 1.5)
+    """Multiples of the default GraspNoise (0 = the clean expert)."""
+    out: Path = Path("results/experts")
+    """Folder for episodes.jsonl, summary.json and summary.md."""
+    shard: int = 0
+    """This process's shard index."""
+    num_shards: int = 1
+    """Total number of shards."""
+    quiet: bool = False
+    """No progress bar."""
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = tyro.cli(Args, args=argv)
+    jobs = expert_eval.jobs(args.tasks, args.noise_scales, range(args.first_seed, args.first_seed + args.seeds),
+                            args.shard, args.num_shards)
+    results = expert_eval.run(jobs, args.out, progress=not args.quiet)
+    summary = expert_eval.summarize(results)
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
+    table = expert_eval.markdown_table(summary)
+    (args.out / "summary.md").write_text(table + "\n")
+    print(table)
+    return summary
+
+
+if __name__ == "__main__":
+    main()

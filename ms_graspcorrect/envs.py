@@ -1,0 +1,49 @@
+"""Making the environments this package evaluates, with the settings the experts need."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import gymnasium as gym
+
+from ms_graspcorrect.tasks import TASK_IDS
+
+#: Stock ManiSkill tasks the experts (and later the hook) support.
+STOCK_TASK_IDS = ("StackCube-v1", "PegInsertionSide-v1")
+#: Long enough for every expert plan (they take 90-130 control steps).
+EXPERT_MAX_STEPS = 300
+
+
+def prepare_runtime() -> None:
+    """Point the Vulkan loader at a writable runtime dir (silences loader warnings headless)."""
+    if not os.environ.get("XDG_RUNTIME_DIR"):
+        path = Path("/tmp") / f"ms-graspcorrect-xdg-{os.getuid()}"
+        path.mkdir(mode=0o700, exist_ok=True)
+        os.environ["XDG_RUNTIME_DIR"] = str(path)
+
+
+def make_env(task: str, obs_mode: str = "state", render: bool = False, num_envs: int = 1, **kwargs) -> gym.Env:
+    """A CPU-simulated env for ``task`` with joint-position control, as the experts drive it.
+
+    Args:
+        task: one of :data:`TASK_IDS` or :data:`STOCK_TASK_IDS`.
+        obs_mode: ManiSkill observation mode; ``"state"`` renders nothing and is ~50x faster.
+        render: also set ``render_mode="rgb_array"`` for pictures and videos.
+        kwargs: passed to ``gym.make`` (they override the defaults here).
+    """
+    known = TASK_IDS + STOCK_TASK_IDS
+    if task not in known:
+        raise ValueError(f"Unknown task {task!r}. Available: {', '.join(known)}.")
+    prepare_runtime()
+    options = dict(
+        obs_mode=obs_mode,
+        control_mode="pd_joint_pos",
+        robot_uids="panda_wristcam",
+        sim_backend="cpu" if num_envs == 1 else kwargs.pop("sim_backend", "cpu"),
+        num_envs=num_envs,
+        max_episode_steps=EXPERT_MAX_STEPS,
+        render_mode="rgb_array" if render else None,
+    )
+    options.update(kwargs)
+    return gym.make(task, **options)

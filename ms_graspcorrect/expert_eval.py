@@ -1,0 +1,109 @@
+"""Success of the scripted experts per task and grasp-noise level, resumable and shardable.
+
+Each finished episode is appended to ``episodes.jsonl`` (one JSON object a line, flushed and
+fsynced), so an interrupted run resumes where it stopped and shards can run in separate processes
+or machines and be merged by concatenating their files.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections import defaultdict
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
+from ms_graspcorrect.envs import make_env
+
+
+@dataclass(frozen=True)
+class Job:
+    task: str
+    noise_scale: float
+    seed: int
+
+    @property
+    def key(self) -> str:
+        return f"{self.task}|{self.noise_scale:g}|{self.seed}"
+
+
+def jobs(tasks: Sequence[str], noise_scales: Sequence[float], seeds: Iterable[int], shard: int = 0, num_shards: int = 1) -> list[Job]:
+    if not 0 <= shard < num_shards:
+        raise ValueError(f"shard must be in [0, {num_shards}); got {shard}")
+    for s in noise_scales:
+        GraspNoise.scaled(s)  # validates before any simulation starts
+    all_jobs = [Job(t, float(s), int(seed)) for t in tasks for s in noise_scales for seed in seeds]
+    return all_jobs[shard::num_shards]
+
+
+def read_results(path: Path) -> list[dict]:
+    """Episodes already in ``path``; a torn last line (a killed run) is ignored, not fatal."""
+    if not path.exists():
+        return []
+    out = []
+    with path.open() as f:
+        for line_no, line in enumerate(f, 1):
+            line = line.strip()
+            if not line:
+                continue
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError:
+                if line_no != sum(1 for _ in path.open()):
+                    raise ValueError(f"{path}: line {line_no} is not valid JSON; the file is corrupt") from None
+    return out
+
+
+def run(jobs_: Sequence[Job], out_dir: Path, progress: bool = True) -> list[dict]:
+    """Run the jobs not yet in ``out_dir/episodes.jsonl`` and return every result there."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "episodes.jsonl"
+    done = {f"{r['task']}|{r['noise_scale']:g}|{r['seed']}" for r in read_results(path)}
+    todo = [j for j in jobs_ if j.key not in done]
+    envs, experts = {}, {}
+    with path.open("a") as f:
+        for job in tqdm(todo, desc="expert episodes", disable=not progress, unit="ep"):
+            if job.task not in envs:
+                envs[job.task] = make_env(job.task)
+            key = (job.task, job.noise_scale)
+            if key not in experts:
+                experts[key] = ScriptedExpert(envs[job.task], noise=GraspNoise.scaled(job.noise_scale))
+            r = experts[key].run_episode(job.seed)
+            row = dict(task=job.task, noise_scale=job.noise_scale, seed=job.seed, success=bool(r.success[0]),
+                       seconds=round(r.seconds, 4), steps=r.steps, ik_failed=bool(r.ik_failed[0]),
+                       noise_offset=[round(float(x), 5) for x in r.noise_offset[0]])
+            f.write(json.dumps(row) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+    for env in envs.values():
+        env.close()
+    return read_results(path)
+
+
+def summarize(results: Sequence[dict]) -> dict:
+    """{task: {noise_scale: {"success": rate, "n": count, "seconds": mean}}}."""
+    groups = defaultdict(list)
+    for r in results:
+        groups[(r["task"], float(r["noise_scale"]))].append(r)
+    table: dict = defaultdict(dict)
+    for (task, scale), rows in sorted(groups.items()):
+        table[task][scale] = dict(success=float(np.mean([r["success"] for r in rows])), n=len(rows),
+                                  seconds=float(np.mean([r["seconds"] for r in rows])))
+    return dict(table)
+
+
+def markdown_table(summary: dict) -> str:
+    scales = sorted({s for row in summary.values() for s in row})
+    head = "| task | " + " | ".join(f"noise x{s:g}" for s in scales) + " | drop at x1 (points) | s/episode |"
+    lines = [head, "|" + "---|" * (len(scales) + 3)]
+    for task, row in summary.items():
+        cells = [f"{100 * row[s]['success']:.0f}% (n={row[s]['n']})" if s in row else "-" for s in scales]
+        drop = f"{100 * (row[0.0]['success'] - row[1.0]['success']):.0f}" if 0.0 in row and 1.0 in row else "-"
+        secs = np.mean([v["seconds"] for v in row.values()])
+        lines.append(f"| {task} | " + " | ".join(cells) + f" | {drop} | {secs:.2f} |")
+    return "\n".join(lines)

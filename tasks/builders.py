@@ -1,0 +1,186 @@
+"""Procedural objects built from SAPIEN primitives only (boxes and cylinders).
+
+Nothing here loads a mesh file: these machines cannot download assets, and primitive collision
+shapes are exact and cheap in PhysX. Hollow things (rings, cups, plates with holes) are unions of
+boxes; a plate with arbitrary holes is rasterised on a grid and its solid cells merged into as
+few boxes as the grid allows.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import sapien
+
+# Rotates SAPIEN's cylinder axis (x) onto world z.
+Z_UP_CYLINDER = sapien.Pose(q=[math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0])
+
+
+@dataclass(frozen=True)
+class Box:
+    """An axis-aligned box in an actor's frame: centre (x, y, z) and half sizes."""
+
+    center: tuple[float, float, float]
+    half: tuple[float, float, float]
+
+
+def material(color: Sequence[float]) -> sapien.render.RenderMaterial:
+    return sapien.render.RenderMaterial(base_color=list(color), roughness=0.6)
+
+
+def add_boxes(builder, boxes: Sequence[Box], color, density: float = 1000.0, collision: bool = True):
+    for b in boxes:
+        pose = sapien.Pose(p=list(b.center))
+        if collision:
+            builder.add_box_collision(pose=pose, half_size=list(b.half), density=density)
+        builder.add_box_visual(pose=pose, half_size=list(b.half), material=material(color))
+
+
+def add_upright_cylinder(builder, radius, half_height, z, color, density=1000.0, collision=True):
+    pose = sapien.Pose(p=[0.0, 0.0, z]) * Z_UP_CYLINDER
+    if collision:
+        builder.add_cylinder_collision(pose=pose, radius=radius, half_length=half_height, density=density)
+    builder.add_cylinder_visual(pose=pose, radius=radius, half_length=half_height, material=material(color))
+
+
+def square_ring_boxes(outer_half: float, inner_half: float, half_height: float) -> list[Box]:
+    """Four walls of a square frame centred at the origin, hole of side ``2 * inner_half``."""
+    w = (outer_half - inner_half) / 2
+    c = inner_half + w
+    return [
+        Box((c, 0.0, 0.0), (w, outer_half, half_height)),
+        Box((-c, 0.0, 0.0), (w, outer_half, half_height)),
+        Box((0.0, c, 0.0), (inner_half, w, half_height)),
+        Box((0.0, -c, 0.0), (inner_half, w, half_height)),
+    ]
+
+
+def tube_wall_boxes(outer_radius: float, wall: float, z0: float, z1: float, segments: int = 20) -> list[tuple[sapien.Pose, tuple]]:
+    """Box segments approximating a vertical tube wall between heights ``z0`` and ``z1``.
+
+    Returns (pose, half_size) pairs; each segment's tangential half width is chosen so that
+    neighbouring segments overlap at the inner surface, leaving no gap.
+    """
+    r_mid = outer_radius - wall / 2
+    half_t = outer_radius * math.tan(math.pi / segments)
+    out = []
+    for k in range(segments):
+        a = 2 * math.pi * k / segments
+        q = [math.cos(a / 2), 0.0, 0.0, math.sin(a / 2)]
+        pose = sapien.Pose(p=[r_mid * math.cos(a), r_mid * math.sin(a), (z0 + z1) / 2], q=q)
+        out.append((pose, (wall / 2, half_t, (z1 - z0) / 2)))
+    return out
+
+
+def build_cup(scene, name: str, outer_radius: float, height: float, color, wall: float = 0.004,
+              bottom: float = 0.006, handle: bool = False, body_type: str = "dynamic",
+              density: float = 600.0, scene_idxs=None):
+    """An open cup standing on its base at z=0 of its frame (optionally a mug with a handle)."""
+    builder = scene.create_actor_builder()
+    add_upright_cylinder(builder, outer_radius, bottom / 2, bottom / 2, color, density)
+    for pose, half in tube_wall_boxes(outer_radius, wall, bottom, height):
+        builder.add_box_collision(pose=pose, half_size=list(half), density=density)
+        builder.add_box_visual(pose=pose, half_size=list(half), material=material(color))
+    if handle:
+        # A flat loop on the +x side over the upper 40% of the cup (clear of rims it is set in),
+        # collision included so the gripper must avoid it.
+        t = 0.004
+        loop = [
+            Box((outer_radius + 0.012, 0.0, height * 0.7), (t, t, height * 0.2)),
+            Box((outer_radius + 0.006, 0.0, height * 0.9), (0.006, t, t)),
+            Box((outer_radius + 0.006, 0.0, height * 0.5), (0.006, t, t)),
+        ]
+        add_boxes(builder, loop, color, density)
+    builder.initial_pose = sapien.Pose(p=[0, 0, 2.0])
+    if scene_idxs is not None:
+        builder.set_scene_idxs(scene_idxs)
+    return _build(builder, name, body_type)
+
+
+def _build(builder, name: str, body_type: str):
+    if body_type == "dynamic":
+        return builder.build(name=name)
+    if body_type == "kinematic":
+        return builder.build_kinematic(name=name)
+    if body_type == "static":
+        return builder.build_static(name=name)
+    raise ValueError(f"body_type must be one of dynamic, kinematic, static; got {body_type!r}")
+
+
+def holed_plate_boxes(
+    size_x: float,
+    size_y: float,
+    thickness: float,
+    holes: Sequence[Callable[[np.ndarray, np.ndarray], np.ndarray]],
+    cell: float = 0.0025,
+    z: float = 0.0,
+) -> list[Box]:
+    """Solid boxes of a rectangular plate centred at the origin with holes cut out.
+
+    Args:
+        size_x, size_y: plate extent in metres.
+        thickness: plate thickness; the plate spans ``z - thickness/2 .. z + thickness/2``.
+        holes: functions ``inside(x, y) -> bool array`` over cell centres; a cell is removed
+            when any function says it is inside a hole.
+        cell: grid resolution. Hole outlines are exact to within half a cell.
+    """
+    nx, ny = int(round(size_x / cell)), int(round(size_y / cell))
+    xs = (np.arange(nx) + 0.5) * cell - size_x / 2
+    ys = (np.arange(ny) + 0.5) * cell - size_y / 2
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")  # (nx, ny)
+    hole = np.zeros_like(gx, dtype=bool)
+    for inside in holes:
+        hole |= inside(gx, gy)
+    solid = ~hole
+    # Runs of solid cells along y for each x column, then merge equal runs of adjacent columns.
+    runs: dict[tuple[int, int], int] = {}  # (y0, y1) -> x start of the open rectangle
+    boxes: list[Box] = []
+
+    def close(y0, y1, x0, x1):
+        cx = (x0 + x1) / 2 * cell - size_x / 2
+        cy = (y0 + y1) / 2 * cell - size_y / 2
+        boxes.append(Box((cx, cy, z), ((x1 - x0) * cell / 2, (y1 - y0) * cell / 2, thickness / 2)))
+
+    for i in range(nx + 1):
+        col_runs = set()
+        if i < nx:
+            j = 0
+            while j < ny:
+                if solid[i, j]:
+                    k = j
+                    while k < ny and solid[i, k]:
+                        k += 1
+                    col_runs.add((j, k))
+                    j = k
+                else:
+                    j += 1
+        for key in list(runs):
+            if key not in col_runs:
+                close(key[0], key[1], runs.pop(key), i)
+        for key in col_runs:
+            runs.setdefault(key, i)
+    return boxes
+
+
+def rect_hole(cx: float, cy: float, hx: float, hy: float, yaw: float = 0.0):
+    c, s = math.cos(yaw), math.sin(yaw)
+
+    def inside(x, y):
+        u = (x - cx) * c + (y - cy) * s
+        v = -(x - cx) * s + (y - cy) * c
+        return (np.abs(u) < hx) & (np.abs(v) < hy)
+
+    return inside
+
+
+def disc_hole(cx: float, cy: float, r: float):
+    return lambda x, y: (x - cx) ** 2 + (y - cy) ** 2 < r * r
+
+
+def cross_hole(cx: float, cy: float, arm_half_length: float, arm_half_width: float):
+    a = rect_hole(cx, cy, arm_half_length, arm_half_width)
+    b = rect_hole(cx, cy, arm_half_width, arm_half_length)
+    return lambda x, y: a(x, y) | b(x, y)

@@ -1,0 +1,39 @@
+"""The expert evaluation writes as it goes, resumes, and refuses a corrupt results file."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from ms_graspcorrect import expert_eval
+
+
+def test_resume_runs_only_missing_episodes(tmp_path):
+    first = expert_eval.jobs(["StackCube-v1"], [0.0], range(2))
+    rows = expert_eval.run(first, tmp_path, progress=False)
+    assert len(rows) == 2
+    before = [r["seconds"] for r in rows]
+    rows = expert_eval.run(expert_eval.jobs(["StackCube-v1"], [0.0], range(3)), tmp_path, progress=False)
+    assert len(rows) == 3 and [r["seconds"] for r in rows[:2]] == before
+    summary = expert_eval.summarize(rows)
+    assert summary["StackCube-v1"][0.0]["n"] == 3
+    assert "| StackCube-v1 |" in expert_eval.markdown_table(summary)
+
+
+def test_torn_last_line_is_ignored_and_corrupt_middle_line_raises(tmp_path):
+    path = tmp_path / "episodes.jsonl"
+    good = json.dumps(dict(task="t", noise_scale=0.0, seed=0, success=True, seconds=1.0))
+    path.write_text(good + "\n" + '{"task": "t", "noi')
+    assert len(expert_eval.read_results(path)) == 1
+    path.write_text(good + "\n" + "garbage\n" + good + "\n")
+    with pytest.raises(ValueError, match=r"episodes.jsonl: line 2 is not valid JSON"):
+        expert_eval.read_results(path)
+
+
+def test_shards_partition_the_jobs():
+    all_jobs = expert_eval.jobs(["a", "b"], [0.0, 1.0], range(5))
+    shards = [expert_eval.jobs(["a", "b"], [0.0, 1.0], range(5), shard=i, num_shards=3) for i in range(3)]
+    assert sorted(j.key for s in shards for j in s) == sorted(j.key for j in all_jobs)
+    with pytest.raises(ValueError, match=r"shard must be in \[0, 3\)"):
+        expert_eval.jobs(["a"], [0.0], range(1), shard=3, num_shards=3)

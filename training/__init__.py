@@ -1,0 +1,1 @@
+"""Pair generation and GCBC training (see the action-generation issue)."""
