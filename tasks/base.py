@@ -119,6 +119,20 @@ def sample_separated_xy(b: int, n: int, low, high, min_dist: float, max_trials: 
     return out
 
 
+def place_fixture(actor: Actor, b: int, x_range, y_range, max_yaw_deg: float) -> torch.Tensor:
+    """Put a fixture on a random side (y > 0 or y < 0) of the workspace; return that side (B,) +-1.
+
+    The fixture's centre is uniform in ``x_range`` and ``|y|`` in ``y_range`` on the chosen side,
+    its yaw uniform in +-``max_yaw_deg``; the task's loose objects go on the other side.
+    """
+    side = torch.where(torch.rand(b) < 0.5, -1.0, 1.0)
+    x = x_range[0] + torch.rand(b) * (x_range[1] - x_range[0])
+    y = side * (y_range[0] + torch.rand(b) * (y_range[1] - y_range[0]))
+    yaw = (torch.rand(b) - 0.5) * math.radians(2 * max_yaw_deg)
+    actor.set_pose(Pose.create_from_pq(p=torch.stack([x, y, torch.zeros(b)], -1), q=yaw_quat(yaw)))
+    return side
+
+
 def gather_pose(actors: Sequence[Actor], index: torch.Tensor) -> Pose:
     """Per-env pose of ``actors[index[b]]``."""
     raw = torch.stack([a.pose.raw_pose for a in actors], dim=0)  # (K, B, 7)

@@ -100,6 +100,18 @@ def build_cup(scene, name: str, outer_radius: float, height: float, color, wall:
     return _build(builder, name, body_type)
 
 
+def build_from_boxes(scene, name: str, boxes: Sequence[Box], color, body_type: str = "kinematic",
+                     density: float = 1000.0, park_at=(0.0, 2.0, 0.0)):
+    """One actor made of ``boxes`` (a fixture by default: kinematic, so it can be moved per episode).
+
+    ``park_at`` is where it waits until the first episode places it.
+    """
+    builder = scene.create_actor_builder()
+    add_boxes(builder, boxes, color, density)
+    builder.initial_pose = sapien.Pose(p=list(park_at))
+    return _build(builder, name, body_type)
+
+
 def _build(builder, name: str, body_type: str):
     if body_type == "dynamic":
         return builder.build(name=name)

@@ -11,7 +11,7 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 
 from . import builders
-from .base import GraspTaskEnv, nearest_symmetric_yaw, quat_yaw, rotate_z, sample_separated_xy, top_down_grasp, yaw_quat
+from .base import GraspTaskEnv, nearest_symmetric_yaw, place_fixture, quat_yaw, rotate_z, top_down_grasp, yaw_quat
 
 SPOKE_COLORS = {
     "red": (0.85, 0.1, 0.1, 1.0),
@@ -49,11 +49,9 @@ class InsertPegEnv(GraspTaskEnv):
     SPOKE_SPACING = 0.085
 
     def _build_objects(self):
-        b = self.scene.create_actor_builder()
-        builders.add_boxes(b, builders.square_ring_boxes(self.RING_OUTER, self.RING_INNER, self.RING_HALF_H),
-                           (0.85, 0.55, 0.15, 1.0), density=500.0)
-        b.initial_pose = sapien.Pose(p=[0, 0, 1.0])
-        self.ring = b.build(name="square_ring")
+        ring = builders.square_ring_boxes(self.RING_OUTER, self.RING_INNER, self.RING_HALF_H)
+        self.ring = builders.build_from_boxes(self.scene, "square_ring", ring, (0.85, 0.55, 0.15, 1.0),
+                                              body_type="dynamic", density=500.0, park_at=(0, 0, 1.0))
         s = self.scene.create_actor_builder()
         builders.add_boxes(s, [builders.Box((0, 0, self.STAND_H / 2), (0.13, 0.035, self.STAND_H / 2))],
                            (0.45, 0.3, 0.2, 1.0))
@@ -66,14 +64,10 @@ class InsertPegEnv(GraspTaskEnv):
 
     def _place_objects(self, env_idx, options):
         b = len(env_idx)
-        side = torch.where(torch.rand(b) < 0.5, -1.0, 1.0)
-        stand_xy = torch.stack([-0.02 + torch.rand(b) * 0.08, side * (0.12 + torch.rand(b) * 0.05)], -1)
+        # The stand's long axis stays roughly along x, so all three spokes are within reach.
+        side = place_fixture(self.stand, b, (-0.02, 0.06), (0.12, 0.17), 20.0)
         ring_xy = torch.stack([-0.08 + torch.rand(b) * 0.16, -side * (0.06 + torch.rand(b) * 0.12)], -1)
-        z = torch.zeros(b, 1)
-        # Stand's long axis roughly along x, so all spokes stay within reach.
-        self.stand.set_pose(Pose.create_from_pq(p=torch.cat([stand_xy, z], -1),
-                                                q=yaw_quat((torch.rand(b) - 0.5) * math.radians(40))))
-        self.ring.set_pose(Pose.create_from_pq(p=torch.cat([ring_xy, z + self.RING_HALF_H], -1),
+        self.ring.set_pose(Pose.create_from_pq(p=torch.cat([ring_xy, torch.full((b, 1), self.RING_HALF_H)], -1),
                                                q=yaw_quat(torch.rand(b) * math.pi / 2)))
 
     def _target_actors(self):

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import math
 
-import sapien
 import torch
 
 from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 
 from . import builders
-from .base import GraspTaskEnv, quat_yaw, rotate_z, sample_separated_xy, yaw_quat
+from .base import GraspTaskEnv, place_fixture, quat_yaw, rotate_z, sample_separated_xy, yaw_quat
 from .cups import cup_body_grasp, is_upright
 
 MUG_COLORS = {
@@ -59,17 +58,11 @@ class PlaceCupsEnv(GraspTaskEnv):
         plate = builders.holed_plate_boxes(0.23, 0.08, self.RACK_T, holes, cell=0.002, z=self.RACK_Z - self.RACK_T / 2)
         leg_h = (self.RACK_Z - self.RACK_T) / 2
         legs = [builders.Box((sx * 0.11, sy * 0.035, leg_h), (0.005, 0.005, leg_h)) for sx in (-1, 1) for sy in (-1, 1)]
-        h = self.scene.create_actor_builder()
-        builders.add_boxes(h, plate + legs, (0.6, 0.45, 0.3, 1.0))
-        h.initial_pose = sapien.Pose(p=[0, 0.7, 0])
-        self.holder = h.build_kinematic(name="cup_holder")
+        self.holder = builders.build_from_boxes(self.scene, "cup_holder", plate + legs, (0.6, 0.45, 0.3, 1.0))
 
     def _place_objects(self, env_idx, options):
         b = len(env_idx)
-        side = torch.where(torch.rand(b) < 0.5, -1.0, 1.0)
-        holder_xy = torch.stack([0.03 + torch.rand(b) * 0.07, side * (0.14 + torch.rand(b) * 0.05)], -1)
-        self.holder.set_pose(Pose.create_from_pq(p=torch.cat([holder_xy, torch.zeros(b, 1)], -1),
-                                                 q=yaw_quat((torch.rand(b) - 0.5) * math.radians(40))))
+        side = place_fixture(self.holder, b, (0.03, 0.10), (0.14, 0.19), 20.0)
         xy = sample_separated_xy(b, len(self.mugs), (-0.12, 0.0), (0.12, 0.14), 0.11)
         xy[:, :, 1] *= -side[:, None]
         for i, mug in enumerate(self.mugs):

@@ -11,7 +11,7 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 
 from . import builders
-from .base import GraspTaskEnv, nearest_symmetric_yaw, quat_yaw, rotate_z, sample_separated_xy, top_down_grasp, yaw_quat
+from .base import GraspTaskEnv, nearest_symmetric_yaw, place_fixture, quat_yaw, rotate_z, sample_separated_xy, top_down_grasp, yaw_quat
 
 CLEARANCE = 0.004  # per side, between a shape and its hole
 HALF_H = 0.02  # every shape is 4 cm tall
@@ -85,7 +85,6 @@ class SortShapeEnv(GraspTaskEnv):
             b.initial_pose = sapien.Pose(p=[0, 0, 1.0 + i * 0.1])
             self.shapes.append(b.build(name=name))
         hx, hy = self.SORTER_HALF
-        s = self.scene.create_actor_builder()
         holes = [_hole(n, x) for n, (_, _, x) in SHAPES.items()]
         lid = builders.holed_plate_boxes(2 * hx, 2 * hy, self.LID_T, holes, cell=0.0015, z=self.LID_Z - self.LID_T / 2)
         wall_h = (self.LID_Z - self.LID_T) / 2
@@ -94,16 +93,11 @@ class SortShapeEnv(GraspTaskEnv):
             builders.Box((hx - t, 0, wall_h), (t, hy, wall_h)), builders.Box((-hx + t, 0, wall_h), (t, hy, wall_h)),
             builders.Box((0, hy - t, wall_h), (hx, t, wall_h)), builders.Box((0, -hy + t, wall_h), (hx, t, wall_h)),
         ]
-        builders.add_boxes(s, lid + walls, (0.55, 0.4, 0.3, 1.0))
-        s.initial_pose = sapien.Pose(p=[0, 0.6, 0])
-        self.sorter = s.build_kinematic(name="shape_sorter")
+        self.sorter = builders.build_from_boxes(self.scene, "shape_sorter", lid + walls, (0.55, 0.4, 0.3, 1.0))
 
     def _place_objects(self, env_idx, options):
         b = len(env_idx)
-        side = torch.where(torch.rand(b) < 0.5, -1.0, 1.0)
-        sorter_xy = torch.stack([-0.02 + torch.rand(b) * 0.07, side * (0.14 + torch.rand(b) * 0.03)], -1)
-        self.sorter.set_pose(Pose.create_from_pq(p=torch.cat([sorter_xy, torch.zeros(b, 1)], -1),
-                                                 q=yaw_quat((torch.rand(b) - 0.5) * math.radians(40))))
+        side = place_fixture(self.sorter, b, (-0.02, 0.05), (0.14, 0.17), 20.0)
         xy = sample_separated_xy(b, len(self.shapes), (-0.12, 0.0), (0.12, 0.14), 0.075)
         xy[:, :, 1] *= -side[:, None]
         for i, shape in enumerate(self.shapes):
