@@ -16,6 +16,7 @@ hook use, all batched over ``num_envs``:
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Sequence
 from typing import Any, ClassVar
@@ -149,7 +150,7 @@ class GraspTaskEnv(BaseEnv):
     """
 
     SUPPORTED_ROBOTS = ["panda_wristcam", "panda"]
-    SUPPORTED_REWARD_MODES = ["sparse", "dense", "normalized_dense", "none"]
+    SUPPORTED_REWARD_MODES = ["normalized_dense", "dense", "sparse", "none"]  # first = default
     agent: Panda
 
     #: Names of the task's variations (a colour, a shape); ``reset(options={"variation": name})``.
@@ -159,6 +160,11 @@ class GraspTaskEnv(BaseEnv):
     RESET_OPTIONS: ClassVar[frozenset[str]] = frozenset({"env_idx", "reconfigure", "variation"})
 
     def __init__(self, *args, robot_uids="panda_wristcam", robot_init_qpos_noise=0.02, camera_size=128, **kwargs):
+        base_params = set(inspect.signature(BaseEnv.__init__).parameters) - {"self", "args", "kwargs"}
+        unknown = sorted(set(kwargs) - base_params)
+        if unknown:
+            valid = sorted(base_params | {"robot_uids", "robot_init_qpos_noise", "camera_size"})
+            raise TypeError(f"Unknown option(s) {unknown} for {type(self).__name__}. Valid options: {valid}.")
         if robot_uids not in self.SUPPORTED_ROBOTS:
             raise ValueError(f"robot_uids must be one of {self.SUPPORTED_ROBOTS}; got {robot_uids!r}")
         if not (0.0 <= float(robot_init_qpos_noise) <= 0.2):

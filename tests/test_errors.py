@@ -41,6 +41,8 @@ def test_unknown_task_and_kwargs():
         make_env("StackBlock-v1")
     with pytest.raises(ValueError, match=r"robot_uids must be one of \['panda_wristcam', 'panda'\]"):
         gym.make("StackCups-v1", robot_uids="fetch", sim_backend="cpu")
+    with pytest.raises(TypeError, match=r"Unknown option\(s\) \['num_blocks'\] for StackBlocksEnv. Valid options: .*'camera_size'"):
+        gym.make("StackBlocks-v1", num_blocks=3, sim_backend="cpu")
     with pytest.raises(ValueError, match=r"camera_size must be in \[32, 1024\]"):
         gym.make("StackCups-v1", camera_size=8, sim_backend="cpu")
 

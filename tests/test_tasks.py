@@ -94,3 +94,22 @@ def test_render_all_cameras(task):
         assert view.shape == (1, 512, 512, 3)
     finally:
         env.close()
+
+
+def test_dense_reward_rises_to_the_success_bonus(state_env):
+    from ms_graspcorrect.baselines import ScriptedExpert
+
+    env = state_env("StackBlocks-v1")
+    expert = ScriptedExpert(env)
+    env.reset(seed=0)
+    expert.reset(0)
+    rewards = []
+    for _ in range(expert.horizon):
+        _, reward, _, _, info = env.step(expert.act())
+        rewards.append(float(reward[0]))  # ManiSkill's default: normalized_dense, in [0, 1]
+    assert bool(info["success"][0])
+    assert rewards[-1] == 1.0 and rewards[0] < 0.4
+    grasped = rewards[expert.grasp_step + 10]
+    assert rewards[0] < grasped < 1.0, "holding the block should pay more than reaching for it"
+    dense = env.unwrapped.compute_dense_reward(None, None, env.unwrapped.evaluate())
+    assert float(dense[0]) == 5.0
