@@ -1,0 +1,135 @@
+"""Object-aware sampling: the target's mask, its ordered contour, and 3D context from depth.
+
+Candidates live on the contour, parameterised by arc length ``s`` (pixels) so that a round of the
+iterative VQA can refit a 1D Gaussian around the chosen points. For each contour point the
+inward normal gives the jaw's closing direction; marching along it across the mask finds the
+antipodal exit point, and depth turns both into 3D points and an object width (Open3D estimates
+the surface normals of the object's back-projected points for the antipodal score).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import open3d as o3d
+
+from ms_graspcorrect.cameras import CameraFrame
+
+
+class EmptyMaskError(ValueError):
+    """The target is not visible: its mask covers (almost) nothing."""
+
+
+@dataclass
+class ObjectView:
+    """The target in one frame: rgb (H, W, 3), depth (H, W) m, mask (H, W) bool, camera."""
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    mask: np.ndarray
+    intrinsic: np.ndarray  # (3, 3)
+    extrinsic: np.ndarray  # (3, 4) world -> camera (OpenCV)
+
+    @classmethod
+    def from_frame(cls, frame: CameraFrame, mask: np.ndarray, b: int = 0) -> ObjectView:
+        if mask.shape != frame.depth.shape[1:]:
+            raise ValueError(f"mask shape {mask.shape} does not match the frame's {frame.depth.shape[1:]}")
+        return cls(frame.rgb[b], frame.depth[b], mask.astype(bool), frame.intrinsic[b], frame.extrinsic[b])
+
+    def backproject(self, uv: np.ndarray, depth: np.ndarray | None = None) -> np.ndarray:
+        """World points (N, 3) of pixels ``uv`` (N, 2) (x, y) at their depth (or ``depth``)."""
+        uv = np.atleast_2d(uv).astype(np.float64)
+        if depth is None:
+            depth = self.depth_at(uv)
+        k_inv = np.linalg.inv(self.intrinsic)
+        rays = np.c_[uv, np.ones(len(uv))] @ k_inv.T
+        cam = rays * np.asarray(depth)[:, None]
+        r, t = self.extrinsic[:, :3], self.extrinsic[:, 3]
+        return (cam - t) @ r  # R^T (x - t), row-wise
+
+    def depth_at(self, uv: np.ndarray, radius: int = 2) -> np.ndarray:
+        """Median object depth in a small window around each pixel (edges mix in background)."""
+        h, w = self.depth.shape
+        out = np.empty(len(uv))
+        for i, (x, y) in enumerate(np.round(uv).astype(int)):
+            x0, x1, y0, y1 = max(x - radius, 0), min(x + radius + 1, w), max(y - radius, 0), min(y + radius + 1, h)
+            window = self.depth[y0:y1, x0:x1][self.mask[y0:y1, x0:x1]]
+            out[i] = np.median(window) if window.size else np.median(self.depth[self.mask])
+        return out
+
+
+@dataclass
+class Contour:
+    """The target's outer boundary, ordered; ``arc`` is cumulative length in pixels."""
+
+    points: np.ndarray  # (N, 2) float (x, y)
+    normals: np.ndarray  # (N, 2) inward unit normals
+    arc: np.ndarray  # (N,)
+    length: float
+
+    def index(self, s: np.ndarray) -> np.ndarray:
+        """Contour indices of arc positions ``s`` (wrapped around the closed contour)."""
+        s = np.mod(np.asarray(s, dtype=np.float64), self.length)
+        return np.clip(np.searchsorted(self.arc, s, side="right") - 1, 0, len(self.arc) - 1)
+
+
+def ordered_contour(mask: np.ndarray, min_pixels: int = 12) -> Contour:
+    """Largest outer contour of ``mask`` with inward normals; raises :class:`EmptyMaskError`."""
+    m = mask.astype(np.uint8)
+    if int(m.sum()) < min_pixels:
+        raise EmptyMaskError(f"the target mask covers {int(m.sum())} pixels (< {min_pixels}): nothing to grasp")
+    contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    c = max(contours, key=cv2.contourArea)[:, 0, :].astype(np.float64)  # (N, 2)
+    if len(c) < 8:
+        raise EmptyMaskError(f"the target's contour has {len(c)} points: too small to sample")
+    # Smooth the pixel staircase before taking tangents.
+    k = 3
+    padded = np.r_[c[-k:], c, c[:k]]
+    kernel = np.ones(2 * k + 1) / (2 * k + 1)
+    smooth = np.stack([np.convolve(padded[:, i], kernel, mode="valid") for i in range(2)], -1)
+    tangent = np.roll(smooth, -1, 0) - np.roll(smooth, 1, 0)
+    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True) + 1e-9
+    normal = np.stack([-tangent[:, 1], tangent[:, 0]], -1)
+    # Orient inward: the side where the mask is.
+    probe = np.round(c + 2.5 * normal).astype(int)
+    h, w = mask.shape
+    probe[:, 0] = probe[:, 0].clip(0, w - 1)
+    probe[:, 1] = probe[:, 1].clip(0, h - 1)
+    if mask[probe[:, 1], probe[:, 0]].mean() < 0.5:
+        normal = -normal
+    seg = np.linalg.norm(np.diff(np.r_[c, c[:1]], axis=0), axis=1)
+    arc = np.r_[0.0, np.cumsum(seg)[:-1]]
+    return Contour(points=c, normals=normal, arc=arc, length=float(seg.sum()))
+
+
+def march_across(mask: np.ndarray, start: np.ndarray, direction: np.ndarray, max_steps: int = 400) -> np.ndarray:
+    """Last mask pixel on the ray from ``start`` along ``direction`` (the antipodal exit point)."""
+    h, w = mask.shape
+    p = np.asarray(start, dtype=np.float64)
+    d = np.asarray(direction, dtype=np.float64) / (np.linalg.norm(direction) + 1e-9)
+    last, entered = p.copy(), False
+    for step in range(1, max_steps):
+        q = p + step * 0.5 * d
+        x, y = int(round(q[0])), int(round(q[1]))
+        if not (0 <= x < w and 0 <= y < h):
+            break
+        if mask[y, x]:
+            last, entered = q, True
+        elif entered:
+            break
+    return last
+
+
+def surface_normals(view: ObjectView, max_points: int = 4000) -> tuple[np.ndarray, np.ndarray]:
+    """Open3D-estimated normals of the target's back-projected pixels: (pixels (N, 2), normals (N, 3))."""
+    ys, xs = np.nonzero(view.mask)
+    if len(xs) > max_points:
+        keep = np.linspace(0, len(xs) - 1, max_points).astype(int)
+        xs, ys = xs[keep], ys[keep]
+    uv = np.stack([xs, ys], -1).astype(np.float64)
+    pts = view.backproject(uv, view.depth[ys, xs])
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.01, max_nn=30))
+    return uv, np.asarray(pcd.normals)
