@@ -10,14 +10,21 @@ cd "$(dirname "$0")/.."
 SUDO=""
 if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
 
-mesa_major() { dpkg-query -W -f='${Version}' mesa-vulkan-drivers 2>/dev/null | cut -d. -f1 | sed 's/^[0-9]*://' || true; }
+mesa_major() { dpkg-query -W -f='${Version}' mesa-vulkan-drivers 2>/dev/null | sed 's/^[0-9]*://' | cut -d. -f1 || true; }
 
-if [ "$(mesa_major)" = "" ] || [ "$(mesa_major)" -lt 25 ] || ! ldconfig -p | grep -q 'libvulkan.so.1 '; then
-    . /etc/os-release
+. /etc/os-release
+glib=libglib2.0-0t64
+if [ "${VERSION_CODENAME:-}" = "bookworm" ]; then glib=libglib2.0-0; fi
+# Vulkan loader and driver; GL/GLib for the opencv-python that sapien pulls in; libusb for open3d.
+packages=(mesa-vulkan-drivers libvulkan1 libegl1 libgl1 "$glib" libusb-1.0-0)
+missing=()
+for p in "${packages[@]}"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "ok installed" || missing+=("$p")
+done
+major=$(mesa_major)
+if [ "${#missing[@]}" -gt 0 ] || [ -z "$major" ] || [ "$major" -lt 25 ]; then
     apt_target=()
-    glib=libglib2.0-0t64
     if [ "${VERSION_CODENAME:-}" = "bookworm" ]; then
-        glib=libglib2.0-0
         apt_target=(-t bookworm-backports)
         if ! grep -rqs "bookworm-backports" /etc/apt/sources.list /etc/apt/sources.list.d/; then
             echo "setup: adding Debian bookworm-backports for Mesa 25 (lavapipe)"
@@ -25,10 +32,9 @@ if [ "$(mesa_major)" = "" ] || [ "$(mesa_major)" -lt 25 ] || ! ldconfig -p | gre
                 | $SUDO tee /etc/apt/sources.list.d/ms-graspcorrect-backports.sources >/dev/null
         fi
     fi
-    echo "setup: installing the CPU Vulkan driver (mesa-vulkan-drivers)"
+    echo "setup: installing system packages: ${packages[*]}"
     $SUDO apt-get update -qq
-    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${apt_target[@]}" \
-        mesa-vulkan-drivers libvulkan1 libegl1 libgl1 "$glib" >/dev/null
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${apt_target[@]}" "${packages[@]}" >/dev/null
 fi
 
 PY=${PYTHON:-python3}
@@ -50,6 +56,7 @@ fi
 import sapien
 summary = sapien.render.get_device_summary()
 assert "Supported: 1" in summary, "no Vulkan device SAPIEN can use:\n" + summary
+import open3d, cv2  # noqa: F401  (their shared libraries come from the system packages above)
 import ms_graspcorrect, torch
 print(f"setup: ok (torch {torch.__version__}, ms-graspcorrect {ms_graspcorrect.__version__}, Vulkan: lavapipe)")
 PY

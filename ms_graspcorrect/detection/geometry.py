@@ -62,7 +62,8 @@ class ObjectView:
 
 @dataclass
 class Contour:
-    """The target's outer boundary, ordered; ``arc`` is cumulative length in pixels."""
+    """The target's boundary (outer contour, then holes), ordered; ``arc`` is cumulative length in
+    pixels over all its parts."""
 
     points: np.ndarray  # (N, 2) float (x, y)
     normals: np.ndarray  # (N, 2) inward unit normals
@@ -76,32 +77,41 @@ class Contour:
 
 
 def ordered_contour(mask: np.ndarray, min_pixels: int = 12) -> Contour:
-    """Largest outer contour of ``mask`` with inward normals; raises :class:`EmptyMaskError`."""
+    """The boundary of ``mask``: its largest outer contour, then the contours of its holes (a
+    ring's inner edge), each ordered, with inward normals; raises :class:`EmptyMaskError`."""
     m = mask.astype(np.uint8)
     if int(m.sum()) < min_pixels:
         raise EmptyMaskError(f"the target mask covers {int(m.sum())} pixels (< {min_pixels}): nothing to grasp")
-    contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    c = max(contours, key=cv2.contourArea)[:, 0, :].astype(np.float64)  # (N, 2)
-    if len(c) < 8:
-        raise EmptyMaskError(f"the target's contour has {len(c)} points: too small to sample")
-    # Smooth the pixel staircase before taking tangents.
-    k = 3
+    contours, hierarchy = cv2.findContours(m, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+    outer = [i for i in range(len(contours)) if hierarchy[0][i][3] < 0]
+    main = max(outer, key=lambda i: cv2.contourArea(contours[i]))
+    holes = [i for i in range(len(contours)) if hierarchy[0][i][3] == main and len(contours[i]) >= 8]
+    parts = [contours[i][:, 0, :].astype(np.float64) for i in [main, *holes]]
+    if len(parts[0]) < 8:
+        raise EmptyMaskError(f"the target's contour has {len(parts[0])} points: too small to sample")
+    points, normals, arcs, offset = [], [], [], 0.0
+    for c in parts:
+        points.append(c)
+        normals.append(_inward_normals(c, mask))
+        seg = np.linalg.norm(np.diff(np.r_[c, c[:1]], axis=0), axis=1)
+        arcs.append(offset + np.r_[0.0, np.cumsum(seg)[:-1]])
+        offset += float(seg.sum())
+    return Contour(points=np.concatenate(points), normals=np.concatenate(normals), arc=np.concatenate(arcs),
+                   length=offset)
+
+
+def _inward_normals(c: np.ndarray, mask: np.ndarray, k: int = 3) -> np.ndarray:
+    """Unit normals of a closed pixel contour pointing into ``mask`` (smoothed over 2k+1 points)."""
     padded = np.r_[c[-k:], c, c[:k]]
     kernel = np.ones(2 * k + 1) / (2 * k + 1)
     smooth = np.stack([np.convolve(padded[:, i], kernel, mode="valid") for i in range(2)], -1)
     tangent = np.roll(smooth, -1, 0) - np.roll(smooth, 1, 0)
     tangent /= np.linalg.norm(tangent, axis=1, keepdims=True) + 1e-9
     normal = np.stack([-tangent[:, 1], tangent[:, 0]], -1)
-    # Orient inward: the side where the mask is.
-    probe = np.round(c + 2.5 * normal).astype(int)
     h, w = mask.shape
-    probe[:, 0] = probe[:, 0].clip(0, w - 1)
-    probe[:, 1] = probe[:, 1].clip(0, h - 1)
-    if mask[probe[:, 1], probe[:, 0]].mean() < 0.5:
-        normal = -normal
-    seg = np.linalg.norm(np.diff(np.r_[c, c[:1]], axis=0), axis=1)
-    arc = np.r_[0.0, np.cumsum(seg)[:-1]]
-    return Contour(points=c, normals=normal, arc=arc, length=float(seg.sum()))
+    probe = np.round(c + 2.5 * normal).astype(int)
+    inside = mask[probe[:, 1].clip(0, h - 1), probe[:, 0].clip(0, w - 1)]
+    return normal if inside.mean() >= 0.5 else -normal
 
 
 def march_across(mask: np.ndarray, start: np.ndarray, direction: np.ndarray, max_steps: int = 400) -> np.ndarray:

@@ -1,0 +1,208 @@
+"""Stage 1 of GraspCorrect: VLM-guided grasp detection by iterative visual question answering.
+
+``GraspDetector.detect`` takes the pre-grasp frame (hand camera, W steps before the grasp), the
+target's mask and the task description and returns both jaw contacts in pixels and in 3D with a
+trace of every round. The paper's scheme: one grasp-guided description, then T = 4 rounds for the
+left jaw and 4 for the right (with the left contact marked), keeping the top 3 each round and a
+single one in the last; new candidates are drawn from a 1D Gaussian along the contour's arc
+length around the kept ones (object-aware sampling). The ablations of the paper's Table 3 switch
+off grasp-guided prompting (a generic description) and/or object-aware sampling (PIVOT-style 2D
+Gaussian sampling over the whole image).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .annotate import annotate
+from .geometry import EmptyMaskError, ObjectView, ordered_contour
+from .selectors import Candidates, CandidateSelector, Choice, OfflineGeometrySelector, SceneContext, contour_index
+
+
+@dataclass(frozen=True)
+class DetectionConfig:
+    """Settings of the iterative VQA (the paper's values are the defaults).
+
+    Attributes:
+        rounds: T, rounds per jaw; the last keeps one candidate.
+        top_n: candidates kept per round before the last.
+        num_candidates: candidates drawn per round.
+        grasp_guided_prompting: ask the VLM for a task-specific description first.
+        object_aware_sampling: sample on the target's contour (else PIVOT-style over the image).
+        sigma0: first round's Gaussian std as a fraction of the contour length (object-aware) or
+            of the image size (PIVOT-style); halved every round.
+        grasp_depth: how far (m) below the object's top surface the jaws touch it.
+        seed: the sampling RNG's seed.
+    """
+
+    rounds: int = 4
+    top_n: int = 3
+    num_candidates: int = 12
+    grasp_guided_prompting: bool = True
+    object_aware_sampling: bool = True
+    sigma0: float = 0.08
+    grasp_depth: float = 0.012
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.rounds < 1 or self.top_n < 1 or self.num_candidates <= self.top_n:
+            raise ValueError("DetectionConfig needs rounds >= 1, top_n >= 1 and num_candidates > top_n; "
+                             f"got rounds={self.rounds}, top_n={self.top_n}, num_candidates={self.num_candidates}")
+        if not 0 < self.sigma0 <= 1:
+            raise ValueError(f"DetectionConfig.sigma0 must be in (0, 1]; got {self.sigma0}")
+
+
+@dataclass
+class RoundTrace:
+    jaw: str
+    round: int
+    candidates: list  # [[x, y], ...]
+    chosen: list
+    prompt: str
+    raw_answer: str | None
+    parse_rule: str
+    seconds: float
+    fallback: str | None = None
+
+
+@dataclass
+class GraspDetection:
+    """Both jaw contacts, in pixels of the pre-grasp frame and in world coordinates (m)."""
+
+    ok: bool
+    left_px: list | None = None
+    right_px: list | None = None
+    left_world: list | None = None
+    right_world: list | None = None
+    confidence: float = 0.0
+    reason: str | None = None
+    descriptions: dict = field(default_factory=dict)
+    rounds: list = field(default_factory=list)
+    vlm_calls: int = 0
+    seconds: float = 0.0
+    backend: str = ""
+    images: dict = field(default_factory=dict, repr=False)  # name -> annotated RGB image
+
+    def save(self, folder: Path | str) -> Path:
+        """Write ``detection.json`` and one PNG per round into ``folder``."""
+        import cv2
+
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        for name, img in self.images.items():
+            cv2.imwrite(str(folder / f"{name}.png"), img[:, :, ::-1])
+        data = {k: v for k, v in asdict(self).items() if k != "images"}
+        path = folder / "detection.json"
+        path.write_text(json.dumps(data, indent=2, default=float))
+        return path
+
+
+class GraspDetector:
+    """Iterative VQA over contact candidates; see the module docstring.
+
+    Args:
+        selector: who picks candidates (default: :class:`OfflineGeometrySelector`); a
+            :class:`~ms_graspcorrect.detection.selectors.VLMSelector` for a real VLM. When a VLM's
+            answer is unusable, that round falls back to the offline selector (recorded).
+        config: the iterative VQA's settings.
+    """
+
+    def __init__(self, selector: CandidateSelector | None = None, config: DetectionConfig | None = None):
+        self.selector = selector or OfflineGeometrySelector()
+        self.fallback = OfflineGeometrySelector()
+        self.config = config or DetectionConfig()
+
+    def detect(self, view: ObjectView, task_desc: str, hand_closing_world: np.ndarray,
+               robot_base_world: np.ndarray = np.zeros(3), keep_images: bool = True) -> GraspDetection:
+        start = time.perf_counter()
+        cfg = self.config
+        try:
+            contour = ordered_contour(view.mask)
+        except EmptyMaskError as e:
+            return GraspDetection(ok=False, reason=str(e), backend=self.selector.name,
+                                  seconds=time.perf_counter() - start)
+        ctx = SceneContext(view, contour, np.asarray(hand_closing_world, float), np.asarray(robot_base_world, float))
+        rng = np.random.default_rng(cfg.seed)
+        det = GraspDetection(ok=False, backend=self.selector.name)
+        desc, choice = self.selector.describe(task_desc, view.rgb, cfg.grasp_guided_prompting)
+        det.vlm_calls += choice.vlm_calls
+        det.descriptions = dict(left=desc.left, right=desc.right, rule=desc.rule, prompt=choice.prompt,
+                                raw_answer=choice.raw)
+        left = self._iterate(view, ctx, rng, desc.left, "left", None, det, keep_images)
+        right = self._iterate(view, ctx, rng, desc.right, "right", left, det, keep_images)
+        det.left_px, det.right_px = left.tolist(), right.tolist()
+        top = view.backproject(np.stack([left, right]))
+        top[:, 2] -= cfg.grasp_depth
+        det.left_world, det.right_world = top[0].tolist(), top[1].tolist()
+        on_object = [bool(view.mask[int(round(p[1])), int(round(p[0]))]) or _near_mask(view.mask, p) for p in (left, right)]
+        width = float(np.linalg.norm(top[0] - top[1]))
+        det.ok = all(on_object) and 0.002 < width < 0.08
+        det.reason = None if det.ok else f"contacts on object: {on_object}, width {width:.3f} m"
+        fallbacks = sum(r["fallback"] is not None for r in det.rounds)
+        det.confidence = float(all(on_object)) * (1.0 - fallbacks / max(1, len(det.rounds)))
+        det.seconds = time.perf_counter() - start
+        return det
+
+    def _iterate(self, view, ctx, rng, description, jaw, left_px, det, keep_images) -> np.ndarray:
+        cfg = self.config
+        chosen_pts: np.ndarray | None = None
+        chosen_arc: np.ndarray | None = None
+        for r in range(cfg.rounds):
+            last = r == cfg.rounds - 1
+            top_n = 1 if last else cfg.top_n
+            cands = self._sample(view, ctx.contour, rng, r, chosen_arc, chosen_pts)
+            img = annotate(view.rgb, cands.pixels, marked=left_px)
+            t0 = time.perf_counter()
+            choice = self.selector.choose(img, cands, ctx, description, top_n, jaw, left_px)
+            fallback = None
+            if not choice.ids:
+                fallback = f"unusable answer ({choice.rule}; {choice.error or 'no valid ids'}): offline selector"
+                backup = self.fallback.choose(img, cands, ctx, description, top_n, jaw, left_px)
+                choice = Choice(backup.ids or (0,), choice.prompt, choice.raw, choice.rule, choice.seconds,
+                                choice.vlm_calls, choice.error)
+            det.vlm_calls += choice.vlm_calls
+            ids = list(choice.ids)
+            if keep_images:
+                det.images[f"{jaw}_round{r}"] = annotate(view.rgb, cands.pixels, chosen=ids, marked=left_px)
+            det.rounds.append(asdict(RoundTrace(jaw, r, cands.pixels.round(2).tolist(), ids, choice.prompt,
+                                                choice.raw, choice.rule, time.perf_counter() - t0, fallback)))
+            chosen_pts = cands.pixels[ids]
+            chosen_arc = cands.arc[ids]
+        return chosen_pts[0]
+
+    def _sample(self, view, contour, rng, r, chosen_arc, chosen_pts) -> Candidates:
+        cfg = self.config
+        n = cfg.num_candidates
+        if cfg.object_aware_sampling:
+            if chosen_arc is None:
+                arc = (np.arange(n) + rng.random()) * contour.length / n
+            else:
+                sigma = cfg.sigma0 * contour.length / 2**r
+                centers = rng.choice(chosen_arc, size=n)
+                arc = centers + rng.normal(0.0, sigma, n)
+                arc[: len(chosen_arc)] = chosen_arc  # the kept ones stay candidates
+            arc = np.mod(arc, contour.length)
+            idx = contour.index(arc)
+            pixels = contour.points[idx]
+            return Candidates(pixels, arc, contour.normals[idx], np.zeros(n))
+        h, w = view.mask.shape
+        sigma = cfg.sigma0 * 4 * max(h, w) / 2**r
+        mean = np.array([w / 2, h / 2]) if chosen_pts is None else chosen_pts.mean(0)
+        pixels = mean + rng.normal(0.0, sigma, (n, 2))
+        if chosen_pts is not None:
+            pixels[: len(chosen_pts)] = chosen_pts
+        pixels = np.clip(pixels, 0, [w - 1, h - 1])
+        idx = np.array([contour_index(contour, p) for p in pixels])
+        dist = np.linalg.norm(contour.points[idx] - pixels, axis=1)
+        return Candidates(pixels, np.full(n, np.nan), contour.normals[idx], dist)
+
+
+def _near_mask(mask: np.ndarray, p, radius: int = 1) -> bool:
+    x, y = int(round(p[0])), int(round(p[1]))
+    h, w = mask.shape
+    return bool(mask[max(y - radius, 0):min(y + radius + 1, h), max(x - radius, 0):min(x + radius + 1, w)].any())

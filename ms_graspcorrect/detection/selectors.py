@@ -1,0 +1,156 @@
+"""Who picks among the candidates: a VLM (through the paper's prompts) or an offline geometric scorer.
+
+Both implement :class:`CandidateSelector`. The offline selector is the default: it needs no
+network and scores candidates from the image, mask, depth and camera pose only (what a real robot
+has), never from simulator state:
+
+- antipodality: the jaw's inward normal against the surface normal where the closing ray leaves
+  the object (from the mask's contour),
+- width: the object's 3D width along the closing ray must fit the gripper's opening,
+- centrality: the grasp's midpoint close to the object's centre (in 3D),
+- least wrist turn: the closing direction close to the hand's current one (from the hand
+  camera's pose), then the side of the object nearer the robot,
+- the description: a few keywords ("rim", "handle", "edge", "wall", "centre") move the preference.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from .geometry import Contour, ObjectView, march_across
+from .prompts import JawDescriptions, grasp_prompt, parse_jaw_descriptions, parse_points, vqa_prompt
+from .vlm import VLM
+
+GRIPPER_MAX_WIDTH = 0.075  # m; the Panda opens to 0.08, keep a margin for the approach
+
+
+@dataclass
+class Candidates:
+    """One round's candidates with the geometry the offline selector scores them by.
+
+    Attributes:
+        pixels: (N, 2) image positions (x, y) drawn on the annotated image.
+        arc: (N,) arc positions on the contour (NaN for free image samples, PIVOT-style).
+        normals: (N, 2) inward image normals at the nearest contour point.
+        on_contour: (N,) distance (pixels) from each candidate to the contour.
+    """
+
+    pixels: np.ndarray
+    arc: np.ndarray
+    normals: np.ndarray
+    on_contour: np.ndarray
+
+
+@dataclass
+class Choice:
+    ids: tuple[int, ...]
+    prompt: str
+    raw: str | None
+    rule: str
+    seconds: float = 0.0
+    vlm_calls: int = 0
+    error: str | None = None
+
+
+class CandidateSelector(Protocol):
+    name: str
+
+    def describe(self, task_desc: str, image: np.ndarray, guided: bool) -> tuple[JawDescriptions, Choice]: ...
+
+    def choose(self, annotated: np.ndarray, cands: Candidates, context: SceneContext, description: str,
+               top_n: int, jaw: str, left_px: np.ndarray | None) -> Choice: ...
+
+
+@dataclass
+class SceneContext:
+    """What the offline selector may know: the view, the contour and the hand's closing axis."""
+
+    view: ObjectView
+    contour: Contour
+    hand_closing_world: np.ndarray  # (3,) the gripper's current closing direction, world frame
+    robot_base_world: np.ndarray  # (3,)
+
+
+class VLMSelector:
+    """Asks a :class:`VLM` with the paper's prompts; see ``prompts.py``."""
+
+    def __init__(self, vlm: VLM):
+        self.vlm = vlm
+        self.name = vlm.name
+
+    def describe(self, task_desc, image, guided):
+        if not guided:
+            d = parse_jaw_descriptions(None)
+            return d, Choice((), "", None, "generic")
+        prompt = grasp_prompt(task_desc)
+        reply = self.vlm.ask(prompt, [image])
+        d = parse_jaw_descriptions(reply.text)
+        return d, Choice((), prompt, reply.text, d.rule, reply.seconds, reply.attempts, reply.error)
+
+    def choose(self, annotated, cands, context, description, top_n, jaw, left_px):
+        prompt = vqa_prompt(description, top_n, right_jaw=jaw == "right")
+        reply = self.vlm.ask(prompt, [annotated])
+        parsed = parse_points(reply.text, len(cands.pixels), top_n)
+        return Choice(parsed.ids, prompt, reply.text, parsed.rule, reply.seconds, reply.attempts, reply.error)
+
+
+class OfflineGeometrySelector:
+    """Scores candidates by contact geometry (no network, no simulator state)."""
+
+    name = "offline-geometry"
+
+    def describe(self, task_desc, image, guided):
+        d = parse_jaw_descriptions(None)
+        if guided:
+            d = JawDescriptions(f"Position the left gripper for '{task_desc}'",
+                                f"Position the right gripper for '{task_desc}'", "offline")
+        return d, Choice((), "", None, d.rule)
+
+    def scores(self, cands: Candidates, ctx: SceneContext, description: str, jaw: str,
+               left_px: np.ndarray | None) -> np.ndarray:
+        view, contour = ctx.view, ctx.contour
+        n = len(cands.pixels)
+        out = np.full(n, -np.inf)
+        centroid = view.backproject(np.argwhere(view.mask)[:, ::-1].mean(0, keepdims=True))[0]
+        extent = max(np.ptp(view.backproject(contour.points[:: max(1, len(contour.points) // 32)]), axis=0)[:2].max(), 1e-3)
+        words = description.lower()
+        for i, (px, normal) in enumerate(zip(cands.pixels, cands.normals)):
+            exit_px = march_across(view.mask, px, normal)
+            a, b = view.backproject(np.stack([px, exit_px]))
+            width = float(np.linalg.norm((b - a)[:2]))
+            if not 0.004 <= width <= GRIPPER_MAX_WIDTH:
+                continue
+            j = int(np.argmin(np.linalg.norm(contour.points - exit_px, axis=1)))
+            antipodal = max(0.0, -float(np.dot(normal, contour.normals[j])))
+            mid = (a + b) / 2
+            central = float(np.linalg.norm((mid - centroid)[:2])) / extent
+            closing = (b - a)[:2] / (width + 1e-9)
+            turn = 1.0 - abs(float(np.dot(closing, ctx.hand_closing_world[:2])))
+            toward_base = ctx.robot_base_world[:2] - centroid[:2]
+            toward_base /= np.linalg.norm(toward_base) + 1e-9
+            near_side = float(np.dot((mid - centroid)[:2], toward_base)) / extent  # > 0: robot side
+            # A narrower grasp is the safer of two equally antipodal ones (a ring's wall, not its width).
+            score = 2.0 * antipodal - 2.0 * central - 1.0 * turn + 0.5 * near_side - 0.5 * width / GRIPPER_MAX_WIDTH
+            if re.search(r"\b(rim|wall|edge|side)\b", words):
+                score += 0.5 * (1.0 - width / GRIPPER_MAX_WIDTH)  # a pinch on a thin part
+            if re.search(r"\b(cent(er|re)|middle|body)\b", words):
+                score -= 1.0 * central
+            score -= 0.05 * cands.on_contour[i]  # PIVOT-style samples off the contour
+            if jaw == "right" and left_px is not None:
+                partner = march_across(view.mask, left_px, contour.normals[contour_index(contour, left_px)])
+                score = 2.0 * antipodal - float(np.linalg.norm(px - partner)) / 4.0 - 0.05 * cands.on_contour[i]
+            out[i] = score
+        return out
+
+    def choose(self, annotated, cands, context, description, top_n, jaw, left_px):
+        s = self.scores(cands, context, description, jaw, left_px)
+        order = [int(i) for i in np.argsort(-s) if np.isfinite(s[i])]
+        return Choice(tuple(order[:top_n]), "", None, "scores" if order else "none")
+
+
+def contour_index(contour: Contour, px: np.ndarray) -> int:
+    return int(np.argmin(np.linalg.norm(contour.points - np.asarray(px), axis=1)))
