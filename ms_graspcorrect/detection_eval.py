@@ -19,6 +19,7 @@ from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
 from ms_graspcorrect.cameras import capture
 from ms_graspcorrect.detection.detector import DetectionConfig, GraspDetector
 from ms_graspcorrect.detection.geometry import ObjectView
+from ms_graspcorrect.detection.segmenters import SimSegmenter
 from ms_graspcorrect.envs import make_env
 
 PRE_GRASP_WINDOW = 10
@@ -50,7 +51,7 @@ def pre_grasp_view(env, seed: int, noise: GraspNoise) -> tuple[ObjectView, np.nd
         env.step(expert.act())
     u = env.unwrapped
     frame = capture(env, ["hand_camera"])["hand_camera"]
-    mask = frame.segmentation[0] == int(u.target_segmentation_id[0])
+    mask = SimSegmenter(u.target_segmentation_id.cpu().numpy()).mask(frame)
     tcp = u.agent.tcp.pose.to_transformation_matrix()[0].cpu().numpy()
     return ObjectView.from_frame(frame, mask), tcp[:3, 1], u.agent.robot.pose.p[0].cpu().numpy()
 

@@ -89,3 +89,16 @@ def task_figure(task: str, seed: int = 0, noise: GraspNoise | None = None) -> np
 def save_png(path, img: np.ndarray) -> None:
     if not cv2.imwrite(str(path), img[:, :, ::-1]):
         raise OSError(f"could not write {path}")
+
+
+def detection_rounds_figure(detections: dict, size: int = 200) -> np.ndarray:
+    """Rows of annotated VQA rounds (as the paper's Figure 3): one row per named detection, columns
+    the left jaw's rounds and the right jaw's last round (left contact in red)."""
+    rows = []
+    for name, det in detections.items():
+        keys = sorted(k for k in det.images if k.startswith("left_")) + sorted(k for k in det.images if k.startswith("right_"))[-1:]
+        tiles = [titled(det.images[k], k.replace("_", " ").replace("round", "round "), size) for k in keys]
+        rows.append(banner(hstack(tiles), name))
+    width = max(r.shape[1] for r in rows)
+    rows = [np.pad(r, ((0, 6), (0, width - r.shape[1]), (0, 0)), constant_values=255) for r in rows]
+    return np.concatenate(rows, 0)

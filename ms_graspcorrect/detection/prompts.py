@@ -107,7 +107,8 @@ class JawDescriptions:
 def parse_jaw_descriptions(text: str | None) -> JawDescriptions:
     """The ``Left: ...`` / ``Right: ...`` sentences of a grasp-guided answer."""
     if text:
-        left = re.search(r"Left\s*:\s*\[?\s*(Position the left gripper[^\n\]]*)", text, flags=re.IGNORECASE)
+        left = re.search(r"Left\s*:\s*\[?\s*(Position the left gripper.*?)\s*\]?\.?\s*(?=Right\s*:|\n|$)", text,
+                         flags=re.IGNORECASE | re.DOTALL)
         right = re.search(r"Right\s*:\s*\[?\s*(Position the right gripper[^\n\]]*)", text, flags=re.IGNORECASE)
         if left and right:
             return JawDescriptions(left.group(1).strip(" .'\""), right.group(1).strip(" .'\""), "format")

@@ -1,0 +1,40 @@
+"""Grasp-detection accuracy per task against the experts' reference contacts, with the paper's
+Table 3 ablations (offline selector; resumable):
+
+    ms-graspcorrect-detection --seeds 50 --out results/detection
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import tyro
+
+from ms_graspcorrect import detection_eval
+from ms_graspcorrect.tasks import TASK_IDS
+
+
+@dataclass
+class Args:
+    tasks: tuple[str, ...] = TASK_IDS
+    """Task ids."""
+    seeds: int = 50
+    """Seeds 0 .. seeds-1 per task."""
+    out: Path = Path("results/detection")
+    """Folder for detections.jsonl, summary.md and traces/ (annotated rounds of the first seed)."""
+    quiet: bool = False
+    """No progress bars."""
+
+
+def main(argv: list[str] | None = None) -> str:
+    args = tyro.cli(Args, args=argv)
+    rows = detection_eval.evaluate(args.tasks, range(args.seeds), args.out, progress=not args.quiet)
+    table = detection_eval.summary_table(rows)
+    (args.out / "summary.md").write_text(table + "\n")
+    print(table)
+    return table
+
+
+if __name__ == "__main__":
+    main()
