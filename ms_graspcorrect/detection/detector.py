@@ -37,6 +37,10 @@ class DetectionConfig:
         sigma0: first round's Gaussian std as a fraction of the contour length (object-aware) or
             of the image size (PIVOT-style); halved every round.
         grasp_depth: how far (m) below the object's top surface the jaws touch it.
+        support_z: world height (m) of the surface the object stands on (the table: 0).
+        min_contact_height: the pads' centre cannot come closer to the support than this (m):
+            the Panda's fingertips reach 1 cm below it, plus a margin. Thin objects (a 2 cm ring)
+            are therefore touched above their mid-height.
         seed: the sampling RNG's seed.
     """
 
@@ -47,6 +51,8 @@ class DetectionConfig:
     object_aware_sampling: bool = True
     sigma0: float = 0.08
     grasp_depth: float = 0.012
+    support_z: float = 0.0
+    min_contact_height: float = 0.015
     seed: int = 0
 
     def __post_init__(self):
@@ -137,7 +143,7 @@ class GraspDetector:
         right = self._iterate(view, ctx, rng, desc.right, "right", left, det, keep_images)
         det.left_px, det.right_px = left.tolist(), right.tolist()
         top = view.backproject(np.stack([left, right]))
-        top[:, 2] -= cfg.grasp_depth
+        top[:, 2] = np.maximum(top[:, 2] - cfg.grasp_depth, cfg.support_z + cfg.min_contact_height)
         det.left_world, det.right_world = top[0].tolist(), top[1].tolist()
         on_object = [bool(view.mask[int(round(p[1])), int(round(p[0]))]) or _near_mask(view.mask, p) for p in (left, right)]
         width = float(np.linalg.norm(top[0] - top[1]))

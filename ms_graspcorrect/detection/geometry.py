@@ -50,13 +50,14 @@ class ObjectView:
         return (cam - t) @ r  # R^T (x - t), row-wise
 
     def depth_at(self, uv: np.ndarray, radius: int = 2) -> np.ndarray:
-        """Median object depth in a small window around each pixel (edges mix in background)."""
+        """Depth of the object's top surface near each pixel: a low percentile of the mask's depths
+        in a small window (edge pixels mix in the background; inner side faces lie deeper)."""
         h, w = self.depth.shape
         out = np.empty(len(uv))
         for i, (x, y) in enumerate(np.round(uv).astype(int)):
             x0, x1, y0, y1 = max(x - radius, 0), min(x + radius + 1, w), max(y - radius, 0), min(y + radius + 1, h)
             window = self.depth[y0:y1, x0:x1][self.mask[y0:y1, x0:x1]]
-            out[i] = np.median(window) if window.size else np.median(self.depth[self.mask])
+            out[i] = np.percentile(window, 10) if window.size else np.median(self.depth[self.mask])
         return out
 
 
