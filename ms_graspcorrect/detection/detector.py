@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from .annotate import annotate
-from .geometry import EmptyMaskError, ObjectView, ordered_contour
+from .geometry import EmptyMaskError, ObjectView, object_cloud, ordered_contour
 from .selectors import Candidates, CandidateSelector, Choice, OfflineGeometrySelector, SceneContext, contour_index
 
 
@@ -132,7 +132,8 @@ class GraspDetector:
         except EmptyMaskError as e:
             return GraspDetection(ok=False, reason=str(e), backend=self.selector.name,
                                   seconds=time.perf_counter() - start)
-        ctx = SceneContext(view, contour, np.asarray(hand_closing_world, float), np.asarray(robot_base_world, float))
+        ctx = SceneContext(view, contour, object_cloud(view), np.asarray(hand_closing_world, float),
+                           np.asarray(robot_base_world, float))
         rng = np.random.default_rng(cfg.seed)
         det = GraspDetection(ok=False, backend=self.selector.name)
         desc, choice = self.selector.describe(task_desc, view.rgb, cfg.grasp_guided_prompting)

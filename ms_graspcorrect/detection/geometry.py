@@ -133,14 +133,23 @@ def march_across(mask: np.ndarray, start: np.ndarray, direction: np.ndarray, max
     return last
 
 
-def surface_normals(view: ObjectView, max_points: int = 4000) -> tuple[np.ndarray, np.ndarray]:
-    """Open3D-estimated normals of the target's back-projected pixels: (pixels (N, 2), normals (N, 3))."""
+@dataclass
+class ObjectCloud:
+    """The target's back-projected pixels as an Open3D cloud (outliers removed, normals estimated)."""
+
+    cloud: o3d.geometry.PointCloud
+    center: np.ndarray  # (3,) world
+    extent: float  # largest horizontal side of its axis-aligned box (m)
+
+
+def object_cloud(view: ObjectView, voxel: float = 0.002) -> ObjectCloud:
+    """Open3D cloud of the target: every mask pixel at its depth, voxel-downsampled, with
+    statistical outliers (mixed edge pixels) removed and normals estimated."""
     ys, xs = np.nonzero(view.mask)
-    if len(xs) > max_points:
-        keep = np.linspace(0, len(xs) - 1, max_points).astype(int)
-        xs, ys = xs[keep], ys[keep]
-    uv = np.stack([xs, ys], -1).astype(np.float64)
-    pts = view.backproject(uv, view.depth[ys, xs])
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
-    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.01, max_nn=30))
-    return uv, np.asarray(pcd.normals)
+    pts = view.backproject(np.stack([xs, ys], -1).astype(np.float64), view.depth[ys, xs])
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)).voxel_down_sample(voxel)
+    if len(cloud.points) >= 20:
+        cloud, _ = cloud.remove_statistical_outlier(nb_neighbors=16, std_ratio=2.0)
+    cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=4 * voxel, max_nn=30))
+    box = cloud.get_axis_aligned_bounding_box()
+    return ObjectCloud(cloud, np.asarray(box.get_center()), float(max(box.get_extent()[:2].max(), 1e-3)))

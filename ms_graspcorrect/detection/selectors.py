@@ -21,7 +21,7 @@ from typing import Protocol
 
 import numpy as np
 
-from .geometry import Contour, ObjectView, march_across
+from .geometry import Contour, ObjectCloud, ObjectView, march_across
 from .prompts import JawDescriptions, grasp_prompt, parse_jaw_descriptions, parse_points, vqa_prompt
 from .vlm import VLM
 
@@ -67,10 +67,12 @@ class CandidateSelector(Protocol):
 
 @dataclass
 class SceneContext:
-    """What the offline selector may know: the view, the contour and the hand's closing axis."""
+    """What the offline selector may know: the view, the contour, the object's 3D cloud and the
+    hand's closing axis (from the hand camera's pose)."""
 
     view: ObjectView
     contour: Contour
+    cloud: ObjectCloud
     hand_closing_world: np.ndarray  # (3,) the gripper's current closing direction, world frame
     robot_base_world: np.ndarray  # (3,)
 
@@ -115,8 +117,7 @@ class OfflineGeometrySelector:
         view, contour = ctx.view, ctx.contour
         n = len(cands.pixels)
         out = np.full(n, -np.inf)
-        centroid = view.backproject(np.argwhere(view.mask)[:, ::-1].mean(0, keepdims=True))[0]
-        extent = max(np.ptp(view.backproject(contour.points[:: max(1, len(contour.points) // 32)]), axis=0)[:2].max(), 1e-3)
+        centroid, extent = ctx.cloud.center, ctx.cloud.extent
         words = description.lower()
         for i, (px, normal) in enumerate(zip(cands.pixels, cands.normals)):
             exit_px = march_across(view.mask, px, normal)
