@@ -23,7 +23,10 @@ def annotate(rgb: np.ndarray, points: np.ndarray, chosen: Sequence[int] = (), ma
     img = cv2.resize(rgb, (rgb.shape[1] * scale, rgb.shape[0] * scale), interpolation=cv2.INTER_CUBIC)
     img = np.ascontiguousarray(img)
     r = max(6, 2 * scale + 2)
-    for i, (x, y) in enumerate(np.asarray(points, dtype=np.float64)):
+    pts = np.asarray(points, dtype=np.float64)
+    order = [i for i in range(len(pts)) if i not in chosen] + [i for i in range(len(pts)) if i in chosen]
+    for i in order:  # chosen ones last, so overlapping candidates do not hide them
+        x, y = pts[i]
         c = (int(round((x + 0.5) * scale)), int(round((y + 0.5) * scale)))
         fill = CHOSEN if i in chosen else (0, 0, 0)
         cv2.circle(img, c, r, fill, -1, cv2.LINE_AA)
