@@ -124,8 +124,18 @@ class GraspDetector:
         self.config = config or DetectionConfig()
 
     def detect(self, view: ObjectView, task_desc: str, hand_closing_world: np.ndarray,
-               robot_base_world: np.ndarray = np.zeros(3), keep_images: bool = True) -> GraspDetection:
+               robot_base_world: np.ndarray | None = None, keep_images: bool = True) -> GraspDetection:
+        """Detect both jaw contacts on ``view``'s target.
+
+        Args:
+            view: the pre-grasp frame with the target's mask.
+            task_desc: the task's instruction (goes into the grasp-guided prompt).
+            hand_closing_world: (3,) the gripper's current closing direction in the world frame.
+            robot_base_world: (3,) the robot base's position (default: the origin).
+            keep_images: keep the annotated image of every round (for ``save``).
+        """
         start = time.perf_counter()
+        robot_base_world = np.zeros(3) if robot_base_world is None else robot_base_world
         cfg = self.config
         try:
             contour = ordered_contour(view.mask)
