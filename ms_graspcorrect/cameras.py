@@ -13,6 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+#: W in the paper: the pre-grasp frame is taken this many control steps before the grasp t(g).
+PRE_GRASP_WINDOW = 10
+
 
 @dataclass
 class CameraFrame:

@@ -16,13 +16,12 @@ import numpy as np
 from tqdm import tqdm
 
 from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
-from ms_graspcorrect.cameras import capture
+from ms_graspcorrect.cameras import PRE_GRASP_WINDOW, capture
 from ms_graspcorrect.detection.detector import DetectionConfig, GraspDetector
 from ms_graspcorrect.detection.geometry import ObjectView
 from ms_graspcorrect.detection.segmenters import SimSegmenter
 from ms_graspcorrect.envs import make_env
-
-PRE_GRASP_WINDOW = 10
+from ms_graspcorrect.expert_eval import read_results
 
 
 def reference_contacts(env, seed: int) -> np.ndarray:
@@ -81,9 +80,7 @@ def evaluate(tasks, seeds, out: Path, configs: dict[str, DetectionConfig] | None
     configs = ABLATIONS if configs is None else configs
     out.mkdir(parents=True, exist_ok=True)
     path = out / "detections.jsonl"
-    done = set()
-    if path.exists():
-        done = {(r["task"], r["seed"], r["config"]) for r in map(json.loads, path.read_text().splitlines()) if r}
+    done = {(r["task"], r["seed"], r["config"]) for r in read_results(path)}
     noise = GraspNoise() if noise is None else noise
     with path.open("a") as f:
         for task in tasks:
@@ -111,7 +108,7 @@ def evaluate(tasks, seeds, out: Path, configs: dict[str, DetectionConfig] | None
                     f.flush()
                     os.fsync(f.fileno())
             env.close()
-    return [json.loads(x) for x in path.read_text().splitlines() if x]
+    return read_results(path)
 
 
 def summary_table(rows: list[dict]) -> str:

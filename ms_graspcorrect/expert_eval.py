@@ -42,20 +42,20 @@ def jobs(tasks: Sequence[str], noise_scales: Sequence[float], seeds: Iterable[in
 
 
 def read_results(path: Path) -> list[dict]:
-    """Episodes already in ``path``; a torn last line (a killed run) is ignored, not fatal."""
+    """Rows of a JSONL results file; a torn last line (a killed run) is ignored, a corrupt line
+    elsewhere is an error naming the file and line."""
     if not path.exists():
         return []
+    lines = path.read_text().splitlines()
     out = []
-    with path.open() as f:
-        for line_no, line in enumerate(f, 1):
-            line = line.strip()
-            if not line:
-                continue
-            try:
-                out.append(json.loads(line))
-            except json.JSONDecodeError:
-                if line_no != sum(1 for _ in path.open()):
-                    raise ValueError(f"{path}: line {line_no} is not valid JSON; the file is corrupt") from None
+    for line_no, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            if line_no != len(lines):
+                raise ValueError(f"{path}: line {line_no} is not valid JSON; the file is corrupt") from None
     return out
 
 

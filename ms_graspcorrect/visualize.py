@@ -8,10 +8,8 @@ import cv2
 import numpy as np
 
 from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
-from ms_graspcorrect.cameras import capture
+from ms_graspcorrect.cameras import PRE_GRASP_WINDOW, capture
 from ms_graspcorrect.envs import make_env
-
-PRE_GRASP_WINDOW = 10  # W in the paper: the pre-grasp frame is 10 control steps before t(g)
 
 
 def overlay_mask(rgb: np.ndarray, mask: np.ndarray, color=(0, 255, 255), alpha: float = 0.45) -> np.ndarray:
