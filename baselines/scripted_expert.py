@@ -54,8 +54,11 @@ class ExpertConfig:
     ik_spacing: float = 0.02
 
     def __post_init__(self):
-        if self.descend_steps < 11:
-            raise ValueError(f"descend_steps must be >= 11 (pre-grasp frame at W=10); got {self.descend_steps}")
+        # The pre-grasp frame (W = 10 steps before the grasp) must fall inside the descent.
+        if not self.settle_steps < 10 < self.descend_steps + self.settle_steps:
+            raise ValueError("need settle_steps < 10 < descend_steps + settle_steps so that the pre-grasp frame "
+                             f"(W=10) falls in the descent; got descend_steps={self.descend_steps}, "
+                             f"settle_steps={self.settle_steps}")
         for name in ("pregrasp_height", "lift_height", "step_length", "ik_spacing"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"ExpertConfig.{name} must be > 0; got {getattr(self, name)}")

@@ -209,8 +209,10 @@ class GraspTaskEnv(BaseEnv):
             variation = options.get("variation")
             if variation is None:
                 self.variation_index[env_idx] = torch.randint(len(self.VARIATIONS), (b,))
-            else:
+            elif isinstance(variation, str):
                 self.variation_index[env_idx] = self._variation_ids(variation, b)
+            else:  # one name per env (validated against num_envs in reset): those being reset
+                self.variation_index[env_idx] = self._variation_ids(variation, self.num_envs)[env_idx]
             self.description_index[env_idx] = torch.randint(len(self.DESCRIPTIONS), (b,))
             self._place_objects(env_idx, options)
 

@@ -75,8 +75,10 @@ def test_expert_needs_joint_position_control():
 
 
 def test_expert_config_validation():
-    with pytest.raises(ValueError, match=r"descend_steps must be >= 11"):
+    with pytest.raises(ValueError, match=r"pre-grasp frame \(W=10\) falls in the descent; got descend_steps=5"):
         ExpertConfig(descend_steps=5)
+    with pytest.raises(ValueError, match=r"settle_steps=12"):
+        ExpertConfig(settle_steps=12)
 
 
 def test_unsupported_stock_task():

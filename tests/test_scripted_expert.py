@@ -56,7 +56,7 @@ def test_noisy_grasp_differs_from_clean_only_until_it_is_corrected(state_env):
     env.reset(seed=2)
     clean.reset(2)
     noisy.reset(2)
-    assert clean.grasp_step == noisy.grasp_step or abs(clean.grasp_step - noisy.grasp_step) < 10
+    assert abs(clean.grasp_step - noisy.grasp_step) <= 3  # only the approach's length differs
     from ms_graspcorrect.kinematics import PandaIK
 
     ik = PandaIK()
@@ -90,4 +90,4 @@ def test_large_grasp_noise_breaks_the_task(task, state_env):
     """Grasp-critical: with the largest noise the expert fails most seeds."""
     expert = ScriptedExpert(state_env(task), noise=GraspNoise(position=0.04, yaw_deg=30))
     successes = sum(bool(expert.run_episode(seed).success[0]) for seed in range(3))
-    assert successes <= 2
+    assert successes <= 1

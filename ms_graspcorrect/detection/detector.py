@@ -34,8 +34,9 @@ class DetectionConfig:
         num_candidates: candidates drawn per round.
         grasp_guided_prompting: ask the VLM for a task-specific description first.
         object_aware_sampling: sample on the target's contour (else PIVOT-style over the image).
-        sigma0: first round's Gaussian std as a fraction of the contour length (object-aware) or
-            of the image size (PIVOT-style); halved every round.
+        sigma0: Gaussian spread, halved every round: round r's std is ``sigma0 / 2**r`` of the
+            contour length (object-aware; round 0 spreads candidates evenly instead) or
+            ``4 * sigma0 / 2**r`` of the image size (PIVOT-style, whose round 0 covers the image).
         grasp_depth: how far (m) below the object's top surface the jaws touch it.
         support_z: world height (m) of the surface the object stands on (the table: 0).
         min_contact_height: the pads' centre cannot come closer to the support than this (m):

@@ -84,9 +84,12 @@ def parse_points(text: str | None, num_candidates: int, top_n: int) -> ParsedPoi
         raw, rule = re.findall(r"(?<![\d.])-?\d+(?!\.\d|\d)", tail), "numbers"  # integers, not decimals
     ids, dropped = [], []
     for x in raw:
+        if isinstance(x, bool) or (isinstance(x, float) and not x.is_integer()):
+            dropped.append(x)
+            continue
         try:
             i = int(x)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             continue
         if 0 <= i < num_candidates and i not in ids:
             ids.append(i)
@@ -107,13 +110,15 @@ class JawDescriptions:
 def parse_jaw_descriptions(text: str | None) -> JawDescriptions:
     """The ``Left: ...`` / ``Right: ...`` sentences of a grasp-guided answer."""
     if text:
+        text = text.replace("**", "").replace("__", "")  # markdown emphasis around "Left:"
         left = re.search(r"Left\s*:\s*\[?\s*(Position the left gripper.*?)\s*\]?\.?\s*(?=Right\s*:|\n|$)", text,
                          flags=re.IGNORECASE | re.DOTALL)
         right = re.search(r"Right\s*:\s*\[?\s*(Position the right gripper[^\n\]]*)", text, flags=re.IGNORECASE)
         if left and right:
             return JawDescriptions(left.group(1).strip(" .'\""), right.group(1).strip(" .'\""), "format")
-        left = re.search(r"(Position the left gripper[^.\n]*)", text, flags=re.IGNORECASE)
-        right = re.search(r"(Position the right gripper[^.\n]*)", text, flags=re.IGNORECASE)
+        # A sentence ends at a full stop that is not a decimal point ("1.5 cm" stays whole).
+        left = re.search(r"(Position the left gripper(?:[^.\n]|(?<=\d)\.(?=\d))*)", text, flags=re.IGNORECASE)
+        right = re.search(r"(Position the right gripper(?:[^.\n]|(?<=\d)\.(?=\d))*)", text, flags=re.IGNORECASE)
         if left and right:
             return JawDescriptions(left.group(1).strip(), right.group(1).strip(), "sentences")
     return JawDescriptions(GENERIC_DESCRIPTIONS["left"], GENERIC_DESCRIPTIONS["right"], "generic")

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import base64
 import hashlib
+import http.client
 import json
 import os
 import socket
@@ -142,7 +143,8 @@ class OpenAIChatVLM:
             except urllib.error.HTTPError as e:
                 error = f"HTTP {e.code}: {e.read()[:200].decode('utf-8', 'replace')}"
                 retryable = e.code == 429 or e.code >= 500
-            except (urllib.error.URLError, socket.timeout, TimeoutError, ConnectionError) as e:
+            except (urllib.error.URLError, socket.timeout, TimeoutError, http.client.HTTPException, OSError) as e:
+                # URLError, timeouts, refused/reset connections, TLS errors, a non-HTTP or truncated reply.
                 error = f"{type(e).__name__}: {getattr(e, 'reason', e)}"
             except (json.JSONDecodeError, UnicodeDecodeError) as e:
                 error = f"the response is not JSON: {e}"
@@ -159,7 +161,7 @@ def _message_text(payload) -> str | None:
     except (KeyError, IndexError, TypeError):
         return None
     if isinstance(content, list):  # some servers return content parts
-        content = "".join(p.get("text", "") for p in content if isinstance(p, dict))
+        content = "".join(str(p.get("text") or "") for p in content if isinstance(p, dict))
     return content if isinstance(content, str) and content.strip() else None
 
 

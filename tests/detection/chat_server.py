@@ -1,7 +1,8 @@
 """A real chat-completions HTTP server on 127.0.0.1 for the VLM client tests.
 
 Each request pops the next behaviour from a script: ``("ok", text)``, ``("status", code)``,
-``("garbage", body)``, ``("sleep", seconds)``, ``("empty", None)``. Requests are recorded.
+``("garbage", body)``, ``("sleep", seconds)``, ``("empty", None)``, ``("parts", text)``. Requests
+are recorded. :class:`RawServer` answers with raw bytes that are not valid HTTP.
 """
 
 from __future__ import annotations
@@ -36,6 +37,9 @@ class ChatServer:
                     return
                 if kind == "garbage":
                     payload = str(arg).encode()
+                elif kind == "parts":  # content as a list of parts, one with a null text
+                    parts = [{"type": "text", "text": None}, {"type": "text", "text": arg}]
+                    payload = json.dumps({"choices": [{"message": {"role": "assistant", "content": parts}}]}).encode()
                 else:
                     content = "" if kind == "empty" else arg
                     payload = json.dumps({"choices": [{"message": {"role": "assistant", "content": content}}]}).encode()
@@ -59,3 +63,34 @@ class ChatServer:
     def __exit__(self, *exc):
         self.httpd.shutdown()
         self.httpd.server_close()
+
+
+class RawServer:
+    """A TCP server on 127.0.0.1 that sends ``reply`` (raw bytes) to each connection and closes it."""
+
+    def __init__(self, reply: bytes):
+        import socket
+
+        self.reply = reply
+        self.sock = socket.socket()
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.listen(8)
+        self.url = f"http://127.0.0.1:{self.sock.getsockname()[1]}/v1"
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+
+    def _serve(self):
+        while True:
+            try:
+                conn, _ = self.sock.accept()
+            except OSError:
+                return
+            with conn:
+                conn.recv(65536)
+                conn.sendall(self.reply)
+
+    def __enter__(self):
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.sock.close()

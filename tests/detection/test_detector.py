@@ -101,6 +101,8 @@ def test_vlm_detection_makes_the_papers_calls(tmp_path):
     assert "left face" in requests[1] and "indicates the left gripper" not in requests[1]
     assert all("red circle indicates the left gripper" in t for t in requests[5:])
     assert all(r["fallback"] is None for r in det.rounds)
+    assert det.rounds[3]["chosen"] == [1] and det.rounds[7]["chosen"] == [5]  # the VLM's picks are used
+    assert det.right_px == det.rounds[7]["candidates"][5]
     assert det.descriptions["rule"] == "format" and det.confidence == 1.0
     path = det.save(tmp_path / "trace")
     saved = json.loads(path.read_text())

@@ -11,7 +11,7 @@ import pytest
 from ms_graspcorrect.detection.prompts import parse_jaw_descriptions, parse_points, vqa_prompt
 from ms_graspcorrect.detection.vlm import OpenAIChatVLM, RecordingVLM, ReplayVLM, VLMConfig
 
-from .chat_server import ChatServer
+from .chat_server import ChatServer, RawServer
 
 
 @pytest.fixture()
@@ -79,6 +79,19 @@ def test_malformed_and_empty_responses(server):
     assert reply.text is None and reply.attempts == 2 and "no message content" in reply.error
 
 
+@pytest.mark.parametrize("reply", [b"garbage that is not HTTP\r\n\r\n",
+                                   b"HTTP/1.1 200 OK\r\nContent-Length: 500\r\n\r\n{\"choices\""])
+def test_non_http_and_truncated_replies_give_an_error_reply(reply):
+    with RawServer(reply) as raw:
+        r = client(raw.url, max_retries=1, timeout_s=2).ask("q")
+    assert r.text is None and r.attempts == 2 and r.error
+
+
+def test_content_parts_with_null_text(server):
+    server.script = [("parts", '{"points": [3]}')]
+    assert client(server.url).ask("q").text == '{"points": [3]}'
+
+
 def test_unreachable_server_gives_an_error_reply():
     reply = client("http://127.0.0.1:9/v1", timeout_s=0.5, max_retries=1).ask("q")
     assert reply.text is None and reply.attempts == 2 and reply.error
@@ -124,6 +137,8 @@ def test_record_then_replay_offline(server, tmp_path):
     ("", (), "none"),
     (None, (), "none"),
     ('{"points": ["7", "x"]}', (7,), "json"),
+    ('{"points": [Infinity, 1e400, 2]}', (2,), "json"),
+    ('{"points": [1.9, true, 4.0]}', (4,), "json"),
 ])
 def test_parse_points(text, expected, rule):
     parsed = parse_points(text, num_candidates=10, top_n=3)
@@ -136,3 +151,9 @@ def test_parse_jaw_descriptions():
     d = parse_jaw_descriptions(text)
     assert d.rule == "format" and d.left.startswith("Position the left gripper") and "inner face" in d.right
     assert parse_jaw_descriptions("no idea").rule == "generic"
+    md = "**Left:** Position the left gripper 1.5 cm from the edge. **Right:** Position the right gripper opposite."
+    d = parse_jaw_descriptions(md)
+    assert d.rule == "format" and "1.5 cm" in d.left
+    loose = "First, Position the left gripper 1.5 cm inside. Then Position the right gripper 2.5 cm across."
+    d = parse_jaw_descriptions(loose)
+    assert d.rule == "sentences" and d.left.endswith("1.5 cm inside") and "2.5 cm across" in d.right
