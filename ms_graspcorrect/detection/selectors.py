@@ -119,6 +119,9 @@ class OfflineGeometrySelector:
         out = np.full(n, -np.inf)
         centroid, extent = ctx.cloud.center, ctx.cloud.extent
         words = description.lower()
+        partner = None  # the right jaw aims at the exit point of the left jaw's closing ray
+        if jaw == "right" and left_px is not None:
+            partner = march_across(view.mask, left_px, contour.normals[contour_index(contour, left_px)])
         for i, (px, normal) in enumerate(zip(cands.pixels, cands.normals)):
             exit_px = march_across(view.mask, px, normal)
             a, b = view.backproject(np.stack([px, exit_px]))
@@ -141,8 +144,7 @@ class OfflineGeometrySelector:
             if re.search(r"\b(cent(er|re)|middle|body)\b", words):
                 score -= 1.0 * central
             score -= 0.05 * cands.on_contour[i]  # PIVOT-style samples off the contour
-            if jaw == "right" and left_px is not None:
-                partner = march_across(view.mask, left_px, contour.normals[contour_index(contour, left_px)])
+            if partner is not None:
                 score = 2.0 * antipodal - float(np.linalg.norm(px - partner)) / 4.0 - 0.05 * cands.on_contour[i]
             out[i] = score
         return out
