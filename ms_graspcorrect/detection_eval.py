@@ -7,9 +7,6 @@ camera frame W = 10 steps before its grasp is what the detector sees (rgb, depth
 
 from __future__ import annotations
 
-import json
-import os
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +18,7 @@ from ms_graspcorrect.detection.detector import DetectionConfig, GraspDetector
 from ms_graspcorrect.detection.geometry import ObjectView
 from ms_graspcorrect.detection.segmenters import SimSegmenter
 from ms_graspcorrect.envs import make_env
-from ms_graspcorrect.expert_eval import read_results
+from ms_graspcorrect.jsonl import append_row, read_results
 
 
 def reference_contacts(env, seed: int) -> np.ndarray:
@@ -110,9 +107,7 @@ def evaluate(tasks, seeds, out: Path, configs: dict[str, DetectionConfig] | None
                                    ref=ref.round(5).tolist(), pred=pred.round(5).tolist())
                     if k < save_traces:
                         det.save(out / "traces" / f"{task}_seed{seed}_{name}")
-                    f.write(json.dumps(row) + "\n")
-                    f.flush()
-                    os.fsync(f.fileno())
+                    append_row(f, row)
             env.close()
     return read_results(path)
 

@@ -7,8 +7,6 @@ or machines and be merged by concatenating their files.
 
 from __future__ import annotations
 
-import json
-import os
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -19,6 +17,7 @@ from tqdm import tqdm
 
 from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
 from ms_graspcorrect.envs import make_env
+from ms_graspcorrect.jsonl import append_row, read_results
 
 
 @dataclass(frozen=True)
@@ -41,24 +40,6 @@ def jobs(tasks: Sequence[str], noise_scales: Sequence[float], seeds: Iterable[in
     return all_jobs[shard::num_shards]
 
 
-def read_results(path: Path) -> list[dict]:
-    """Rows of a JSONL results file; a torn last line (a killed run) is ignored, a corrupt line
-    elsewhere is an error naming the file and line."""
-    if not path.exists():
-        return []
-    lines = path.read_text().splitlines()
-    out = []
-    for line_no, line in enumerate(lines, 1):
-        if not line.strip():
-            continue
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError:
-            if line_no != len(lines):
-                raise ValueError(f"{path}: line {line_no} is not valid JSON; the file is corrupt") from None
-    return out
-
-
 def run(jobs_: Sequence[Job], out_dir: Path, progress: bool = True) -> list[dict]:
     """Run the jobs not yet in ``out_dir/episodes.jsonl`` and return every result there."""
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -77,9 +58,7 @@ def run(jobs_: Sequence[Job], out_dir: Path, progress: bool = True) -> list[dict
             row = dict(task=job.task, noise_scale=job.noise_scale, seed=job.seed, success=bool(r.success[0]),
                        seconds=round(r.seconds, 4), steps=r.steps, ik_failed=bool(r.ik_failed[0]),
                        noise_offset=[round(float(x), 5) for x in r.noise_offset[0]])
-            f.write(json.dumps(row) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
+            append_row(f, row)
     for env in envs.values():
         env.close()
     return read_results(path)

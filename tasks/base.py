@@ -34,7 +34,6 @@ from mani_skill.utils.scene_builder.table import TableSceneBuilder
 from mani_skill.utils.structs.actor import Actor
 from mani_skill.utils.structs.pose import Pose
 
-CAMERA_NAMES = ("hand_camera", "top_camera")
 # Panda joints with the hand pulled back over the table's near edge (TCP at world (-0.25, 0, 0.32),
 # pointing down), so the arm does not hide the objects from the top camera at reset.
 REST_QPOS = (0.0, -0.563, 0.0, -2.6396, 0.0, 2.0765, 0.7854, 0.04, 0.04)

@@ -7,6 +7,7 @@ import json
 import pytest
 
 from ms_graspcorrect import expert_eval
+from ms_graspcorrect.jsonl import read_results
 
 
 def test_resume_runs_only_missing_episodes(tmp_path):
@@ -25,10 +26,10 @@ def test_torn_last_line_is_ignored_and_corrupt_middle_line_raises(tmp_path):
     path = tmp_path / "episodes.jsonl"
     good = json.dumps(dict(task="t", noise_scale=0.0, seed=0, success=True, seconds=1.0))
     path.write_text(good + "\n" + '{"task": "t", "noi')
-    assert len(expert_eval.read_results(path)) == 1
+    assert len(read_results(path)) == 1
     path.write_text(good + "\n" + "garbage\n" + good + "\n")
     with pytest.raises(ValueError, match=r"episodes.jsonl: line 2 is not valid JSON"):
-        expert_eval.read_results(path)
+        read_results(path)
 
 
 def test_shards_partition_the_jobs():

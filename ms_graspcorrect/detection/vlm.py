@@ -30,6 +30,8 @@ from typing import Protocol
 import cv2
 import numpy as np
 
+from ms_graspcorrect.jsonl import append_row
+
 
 @dataclass
 class VLMReply:
@@ -184,9 +186,7 @@ class RecordingVLM:
                    image_shapes=[list(im.shape) for im in images], text=reply.text, error=reply.error,
                    seconds=reply.seconds, attempts=reply.attempts)
         with self.path.open("a") as f:
-            f.write(json.dumps(row) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
+            append_row(f, row)
         return reply
 
 
