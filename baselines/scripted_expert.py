@@ -13,7 +13,6 @@ the grasp), so :meth:`ScriptedExpert.act` is a table lookup and the expert costs
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
@@ -23,6 +22,7 @@ import torch
 from mani_skill.utils.structs.pose import Pose
 
 from ms_graspcorrect.kinematics import PandaIK
+from ms_graspcorrect.motion import plan_joint_path
 
 from .grasp_noise import GraspNoise
 from .stock_tasks import grasp_spec
@@ -137,55 +137,32 @@ class ScriptedExpert:
             p=pose.p + torch.tensor([0.0, 0.0, h], device=pose.p.device), q=pose.q)
         back_off = Pose.create_from_pq(p=torch.tensor([[0.0, 0.0, -c.pregrasp_height]]))
         # (target pose, steps or None for distance-based, gripper) per segment.
+        opening = float(getattr(self.spec, "grasp_opening", OPEN))
         segments = [
-            (executed * back_off.to(executed.device), None, OPEN),
-            (executed, c.descend_steps, OPEN),
-            (executed, c.settle_steps, OPEN),
+            (executed * back_off.to(executed.device), None, opening),
+            (executed, c.descend_steps, opening),
+            (executed, c.settle_steps, opening),
             (executed, c.close_steps, CLOSED),
             (up(intended, c.lift_height), None, CLOSED),
         ]
         for wp in self.spec.placement_waypoints():
             segments.append((wp * obj_to_tcp, None, CLOSED))
         release = segments[-1][0]
-        segments += [
-            (release, c.settle_steps, CLOSED),
-            (release, c.release_steps, OPEN),
-            (up(release, c.pregrasp_height), None, OPEN),
-            (up(release, c.pregrasp_height), c.settle_steps, OPEN),
-        ]
+        if getattr(self.spec, "release", True):
+            segments += [
+                (release, c.settle_steps, CLOSED),
+                (release, c.release_steps, OPEN),
+                (up(release, c.pregrasp_height), None, OPEN),
+                (up(release, c.pregrasp_height), c.settle_steps, OPEN),
+            ]
+        else:  # hold the object still at the last waypoint
+            segments.append((release, c.settle_steps * 3, CLOSED))
         return self._joint_plan(segments)
 
     def _joint_plan(self, segments) -> tuple[torch.Tensor, np.ndarray, list[int]]:
         """(T, B, 8) joint/gripper targets, per-env IK failure, and the step each segment ends."""
-        agent = self.env.agent
-        base_inv = agent.robot.pose.inv()
-        qpos = agent.robot.get_qpos()[:, :7].to(self.ik.device)
-        tcp = base_inv * agent.tcp.pose
-        p_prev, q_prev = tcp.p.to(self.ik.device), tcp.q.to(self.ik.device)
-        steps, failed = [], torch.zeros(qpos.shape[0], dtype=torch.bool, device=self.ik.device)
-        ends = []
-        for target, n, grip in segments:
-            tb = base_inv * target
-            p1, q1 = tb.p.to(self.ik.device), tb.q.to(self.ik.device)
-            dist = float((p1 - p_prev).norm(dim=-1).max())
-            ang = float(_quat_angle(q_prev, q1).max())
-            if n is None:
-                n = max(4, math.ceil(max(dist / self.config.step_length, ang / 0.1)))
-            keys = max(1, math.ceil(max(dist / self.config.ik_spacing, ang / 0.2)))
-            q_keys = [qpos]
-            for j in range(1, keys + 1):
-                a = j / keys
-                res = self.ik.solve(p_prev + a * (p1 - p_prev), _slerp(q_prev, q1, a), q_keys[-1])
-                failed |= ~res.converged
-                q_keys.append(res.qpos)
-            for s in range(1, n + 1):
-                x = _smoothstep(s / n) * keys
-                i = min(int(x), keys - 1)
-                qs = q_keys[i] + (x - i) * (q_keys[i + 1] - q_keys[i])
-                steps.append(torch.cat([qs, torch.full_like(qs[:, :1], grip)], -1))
-            ends.append(len(steps))
-            qpos, p_prev, q_prev = q_keys[-1], p1, q1
-        return torch.stack(steps, 0).to(self.env.device), failed.cpu().numpy(), ends
+        plan = plan_joint_path(self.env.agent, self.ik, segments, self.config.step_length, self.config.ik_spacing)
+        return plan.targets.to(self.env.device), plan.ik_failed.cpu().numpy(), plan.segment_ends
 
     # ------------------------------------------------------------------ acting
     @property
@@ -217,23 +194,3 @@ class ScriptedExpert:
         )
 
 
-def _smoothstep(x: float) -> float:
-    return x * x * (3 - 2 * x)
-
-
-def _quat_angle(q0: torch.Tensor, q1: torch.Tensor) -> torch.Tensor:
-    d = (q0 * q1).sum(-1).abs().clamp(max=1.0)
-    return 2 * torch.arccos(d)
-
-
-def _slerp(q0: torch.Tensor, q1: torch.Tensor, a: float) -> torch.Tensor:
-    d = (q0 * q1).sum(-1, keepdim=True)
-    q1 = torch.where(d < 0, -q1, q1)
-    d = d.abs().clamp(max=1.0)
-    theta = torch.arccos(d)
-    small = theta < 1e-4
-    s = torch.sin(theta).clamp(min=1e-8)
-    w0 = torch.where(small, 1 - a, torch.sin((1 - a) * theta) / s)
-    w1 = torch.where(small, torch.full_like(theta, a), torch.sin(a * theta) / s)
-    q = w0 * q0 + w1 * q1
-    return q / q.norm(dim=-1, keepdim=True)

@@ -18,6 +18,7 @@ from ms_graspcorrect.detection.detector import DetectionConfig, GraspDetector
 from ms_graspcorrect.detection.geometry import ObjectView
 from ms_graspcorrect.detection.segmenters import SimSegmenter
 from ms_graspcorrect.envs import make_env
+from ms_graspcorrect.grasp_moment import finger_pads
 from ms_graspcorrect.jsonl import append_row, read_results
 
 
@@ -28,14 +29,7 @@ def reference_contacts(env, seed: int) -> np.ndarray:
     expert.reset(seed)
     for _ in range(expert.grasp_step + expert.config.close_steps):
         env.step(expert.act())
-    agent = env.unwrapped.agent
-    # The pad frames of panda_v2.urdf: 4.55 cm along each finger link's z, on its inner face
-    # (the finger joint value is half the gap between the pads).
-    pads = []
-    for link in (agent.finger1_link, agent.finger2_link):
-        m = link.pose.to_transformation_matrix()[0].cpu().numpy()
-        pads.append(m[:3, 3] + 0.0455 * m[:3, 2])
-    return np.stack(pads)
+    return finger_pads(env)
 
 
 def pre_grasp_view(env, seed: int, noise: GraspNoise) -> tuple[ObjectView, np.ndarray, np.ndarray]:

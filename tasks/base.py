@@ -287,6 +287,14 @@ class GraspTaskEnv(BaseEnv):
     def _description_fields(self, b: int) -> dict[str, str]:
         return {"variation": self.VARIATIONS[int(self.variation_index[b])]}
 
+    #: Gripper command while approaching the grasp (pd_joint_pos: +1 = fully open, 8 cm between
+    #: the pads). A task whose target has an inner wall near the open jaw lowers it.
+    GRASP_OPENING = 1.0
+
+    @property
+    def grasp_opening(self) -> float:
+        return self.GRASP_OPENING
+
     def reference_grasp(self) -> Pose:
         """(B) stable TCP grasp pose of the target in the world frame."""
         raise NotImplementedError

@@ -45,6 +45,9 @@ class InsertPegEnv(GraspTaskEnv):
         "place the ring around the {variation} spoke",
     )
     RING_OUTER, RING_INNER, RING_HALF_H = 0.035, 0.02, 0.01
+    # Fully open (8 cm), the jaw inside the ring brushes the far inner wall on the way down and
+    # pushes the ring 7-8 mm; at 0.5 (5.5 cm between the pads) it clears it.
+    GRASP_OPENING = 0.5
     SPOKE_HALF, SPOKE_H, STAND_H = 0.013, 0.08, 0.01
     SPOKE_SPACING = 0.085
 
