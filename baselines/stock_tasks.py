@@ -25,6 +25,9 @@ class GraspSpec(Protocol):
 
     def placement_waypoints(self) -> list[Pose]: ...
 
+    # Optional: ``grasp_opening`` (gripper command on the approach, default +1 = fully open) and
+    # ``release`` (default True: open the jaws at the last waypoint and retreat; False: hold).
+
 
 def _lift(pose: Pose, dz: float) -> Pose:
     return Pose.create_from_pq(p=pose.p + torch.tensor([0.0, 0.0, dz], device=pose.p.device), q=pose.q)
@@ -91,6 +94,57 @@ class PegInsertionSideSpec:
         return out
 
 
+class PickCubeSpec:
+    """``PickCube-v1``: top-down grasp of the cube, carry it to the goal site and hold it there
+    (success needs the cube at the goal with the robot still, so the expert does not release)."""
+
+    release = False
+
+    def __init__(self, env):
+        self.env = env
+
+    @property
+    def target_actor_pose(self) -> Pose:
+        return self.env.cube.pose
+
+    def reference_grasp(self) -> Pose:
+        pose = self.env.cube.pose
+        return top_down_grasp(pose.p.clone(), nearest_symmetric_yaw(quat_yaw(pose.q), math.pi / 2, -math.pi / 2))
+
+    def placement_waypoints(self) -> list[Pose]:
+        cube = self.env.cube.pose
+        return [Pose.create_from_pq(p=self.env.goal_site.pose.p, q=cube.q)]
+
+
+class PlugChargerSpec:
+    """``PlugCharger-v1``: top-down grasp of the charger's base, lift it to the receptacle's
+    height from above, line the pins up 5 cm in front of the receptacle and push them in along its
+    axis."""
+
+    def __init__(self, env):
+        self.env = env
+
+    @property
+    def target_actor_pose(self) -> Pose:
+        return self.env.charger.pose
+
+    def reference_grasp(self) -> Pose:
+        base = self.env.charger_base_pose
+        center = base.p.clone()
+        center[:, 2] += 0.004
+        # The base is 4 x 3 cm: close across its 3 cm side (its local y).
+        return top_down_grasp(center, quat_yaw(base.q) + math.pi / 2)
+
+    def placement_waypoints(self) -> list[Pose]:
+        goal = self.env.goal_pose  # the charger's pose when plugged in; pins along its +x
+        x_axis = _rotate(goal.q, torch.tensor([1.0, 0.0, 0.0], device=goal.p.device))
+        pre = goal.p - x_axis * 0.05
+        return [Pose.create_from_pq(p=pre + torch.tensor([0.0, 0.0, 0.03], device=pre.device), q=goal.q),
+                Pose.create_from_pq(p=pre, q=goal.q),
+                Pose.create_from_pq(p=goal.p - x_axis * 0.02, q=goal.q),
+                Pose.create_from_pq(p=goal.p, q=goal.q)]
+
+
 def _rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
     """Rotate the vector ``v`` (3,) by (B, 4) wxyz quaternions."""
     w, xyz = q[:, :1], q[:, 1:]
@@ -102,6 +156,8 @@ def _rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
 STOCK_SPECS = {
     "StackCube-v1": StackCubeSpec,
     "PegInsertionSide-v1": PegInsertionSideSpec,
+    "PickCube-v1": PickCubeSpec,
+    "PlugCharger-v1": PlugChargerSpec,
 }
 
 

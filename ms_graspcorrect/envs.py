@@ -10,7 +10,7 @@ import gymnasium as gym
 from ms_graspcorrect.tasks import TASK_IDS
 
 #: Stock ManiSkill tasks the experts (and later the hook) support.
-STOCK_TASK_IDS = ("StackCube-v1", "PegInsertionSide-v1")
+STOCK_TASK_IDS = ("StackCube-v1", "PegInsertionSide-v1", "PickCube-v1", "PlugCharger-v1")
 #: Long enough for every expert plan (they take 90-130 control steps).
 EXPERT_MAX_STEPS = 300
 

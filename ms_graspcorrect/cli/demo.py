@@ -1,51 +1,106 @@
-"""The main job: run every task's scripted expert, clean and with grasp noise, and draw each task.
+"""The main job: one perturbed grasp, corrected end to end by GraspCorrect, on the offline default.
 
-    ms-graspcorrect-demo --out results/demo
+    ms-graspcorrect-demo --task StackBlocks-v1 --seed 1 --out results/demo
 
-Prints a success table (clean vs. default grasp noise) and writes ``<task>.png`` per task. Needs
-no network and no API key. (The end-to-end correction demo replaces this once the correction
-hook lands.)
+The noisy scripted expert runs the same scene twice: alone, and wrapped in the GraspCorrect hook
+(offline geometric detection, composed goal image, geometric action, IK execution). Needs no
+network, no API key and no weights. Writes:
+
+- ``before_after.png``: the pre-grasp frame, the policy's grasp o_t(g), the detection's last round,
+  the goal image, the hand camera once the corrected jaws closed, and both episodes' last frames;
+- ``trace.json`` and ``log/``: every stage's output and timing (``log/images`` holds each image);
+- ``correction.rrd``: the rerun recording (open it with ``rerun results/demo/correction.rrd``);
+- ``summary.md``: success without and with the correction.
 """
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import tyro
 
-from ms_graspcorrect import expert_eval
-from ms_graspcorrect.envs import STOCK_TASK_IDS
-from ms_graspcorrect.tasks import TASK_IDS
-from ms_graspcorrect.visualize import save_png, task_figure
+from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
+from ms_graspcorrect.cameras import capture
+from ms_graspcorrect.correction import CorrectionConfig, GraspCorrect
+from ms_graspcorrect.envs import make_env
+from ms_graspcorrect.grasp_moment import HAND_CAMERA
+from ms_graspcorrect.visualize import banner, hstack, save_png, titled
 
 
 @dataclass
 class Args:
+    task: str = "StackBlocks-v1"
+    """Task id (this package's tasks or a supported stock task)."""
+    seed: int = 1
+    """Scene seed; the grasp noise is drawn from it too."""
     out: Path = Path("results/demo")
-    """Output folder: pictures, episodes.jsonl, summary.md."""
-    seeds: int = 5
-    """Seeds per task and noise level."""
-    tasks: tuple[str, ...] = TASK_IDS + STOCK_TASK_IDS
-    """Tasks to run."""
-    pictures: bool = True
-    """Draw a picture of each task (about 10 s each on a CPU)."""
+    """Output folder."""
 
 
-def main(argv: list[str] | None = None) -> None:
+def _episode(env, hook, seed: int):
+    """Run the noisy expert; returns (success, correction record, hand frame after the correction)."""
+    e = hook if hook is not None else env
+    expert = ScriptedExpert(env, noise=GraspNoise())
+    e.reset(seed=seed)
+    expert.reset(seed)
+    record, after, info, held = None, None, {}, None
+    for _ in range(expert.horizon + 40):
+        if hook is None or not hook.correcting.any():
+            held = expert.act()  # the expert waits while the hook drives the arm
+        _, _, _, _, info = e.step(held)
+        for r in info.get("graspcorrect", []):
+            record = r
+            if r["outcome"] == "corrected":
+                after = capture(env, [HAND_CAMERA])[HAND_CAMERA].rgb[0]
+    scene = env.render()
+    return bool(info["success"][0]), record, after, scene[0].cpu().numpy()
+
+
+def main(argv: list[str] | None = None) -> dict:
     args = tyro.cli(Args, args=argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    if args.pictures:
-        for task in args.tasks:
-            path = args.out / f"{task}.png"
-            save_png(path, task_figure(task, seed=0))
-            print(f"wrote {path}")
-    jobs = expert_eval.jobs(args.tasks, (0.0, 1.0), range(args.seeds))
-    summary = expert_eval.summarize(expert_eval.run(jobs, args.out))
-    table = expert_eval.markdown_table(summary)
-    (args.out / "summary.md").write_text(table + "\n")
-    print("\nScripted experts: success without (x0) and with (x1) the default grasp noise")
+    env = make_env(args.task, render=True, max_episode_steps=400)
+    ok_without, _, _, scene_without = _episode(env, None, args.seed)
+    hook = GraspCorrect(env, CorrectionConfig(log_dir=str(args.out / "log"), rerun_path=str(args.out / "correction.rrd")))
+    ok_with, record, after, scene_with = _episode(env, hook, args.seed)
+    hook.close()
+    env.close()
+    if record is None:
+        raise SystemExit(f"the hook did not trigger on {args.task} seed {args.seed}; try another seed")
+    images = hook.records[-1].images
+    tiles = [titled(images["pre_grasp"], "o_t(g)-W (pre-grasp)"), titled(images["grasp"], "o_t(g): policy's grasp")]
+    rounds = sorted(k for k in images if k.startswith("detection_right"))
+    if rounds:
+        tiles.append(titled(images[rounds[-1]], "detection (last round)"))
+    if "goal" in images:
+        tiles.append(titled(images["goal"], "goal image o*_t(g)"))
+    if after is not None:
+        tiles.append(titled(after, "corrected, jaws closed"))
+    row1 = banner(hstack(tiles), f"{args.task} seed {args.seed}: {record['outcome']}"
+                  + (f" ({record['reason']})" if record["reason"] else
+                     f", moved {record['shift_mm']:.0f} mm / {record['turn_deg']:.0f} deg"))
+    row2 = banner(hstack([titled(scene_without, f"without: {'success' if ok_without else 'fail'}", 384),
+                          titled(scene_with, f"with GraspCorrect: {'success' if ok_with else 'fail'}", 384)]),
+                  "end of episode")
+    width = max(row1.shape[1], row2.shape[1])
+    fig = np.concatenate([np.pad(r, ((0, 4), (0, width - r.shape[1]), (0, 0)), constant_values=255) for r in (row1, row2)])
+    save_png(args.out / "before_after.png", fig)
+    (args.out / "trace.json").write_text(json.dumps(record, indent=1))
+    table = (f"| {args.task} seed {args.seed} | without | with GraspCorrect |\n|---|---|---|\n"
+             f"| success | {ok_without} | {ok_with} |\n")
+    (args.out / "summary.md").write_text(table)
+    print(f"\n{args.task} seed {args.seed}: correction {record['outcome']}"
+          + (f": {record['reason']}" if record["reason"] else ""))
+    print("stage seconds:", json.dumps(record["seconds"]))
+    print(f"detected contacts (world, m): {record['contacts']}")
+    print(f"goal image: {'made' if record['goal_ok'] else 'none: ' + record['goal_reason']}; "
+          f"grasp moved {record['shift_mm']} mm, turned {record['turn_deg']} deg")
     print(table)
+    print(f"wrote {args.out / 'before_after.png'}, {args.out / 'trace.json'}, {args.out / 'correction.rrd'}")
+    return dict(without=ok_without, with_=ok_with, record=record)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,182 @@
+"""A learned policy to correct: state-based behaviour cloning of the clean scripted expert.
+
+The point of this policy is that it was not written for GraspCorrect: it maps the env's flat
+state observation (and its own step count) to ``pd_joint_pos`` actions with an MLP, trained by regression on the clean
+expert's demonstrations, and grasps wherever its imitation puts the hand. Train it with::
+
+    python -m ms_graspcorrect.baselines.bc_policy --task StackBlocks-v1 --demos 60 --out results/bc
+
+Demonstrations are written to ``<out>/<task>/demos.npz`` (resumable: existing demos are kept) and
+the checkpoint to ``<out>/<task>/bc.pt`` (weights, normalisers, config; written atomically).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm import tqdm
+
+
+@dataclass(frozen=True)
+class BCConfig:
+    hidden: int = 256
+    layers: int = 3
+    steps: int = 4000
+    batch: int = 256
+    lr: float = 1e-3
+    seed: int = 0
+
+
+class BCNet(nn.Module):
+    def __init__(self, obs_dim: int, act_dim: int, hidden: int = 256, layers: int = 3):
+        super().__init__()
+        dims = [obs_dim] + [hidden] * layers
+        mods = []
+        for a, b in zip(dims[:-1], dims[1:]):
+            mods += [nn.Linear(a, b), nn.SiLU()]
+        self.net = nn.Sequential(*mods, nn.Linear(hidden, act_dim))
+
+    def forward(self, x):
+        return self.net(x)
+
+
+#: The policy also sees its own step count (scaled by this): the expert it imitates is timed.
+STEP_SCALE = 100.0
+
+
+def with_step(obs: torch.Tensor, step) -> torch.Tensor:
+    step = torch.as_tensor(step, dtype=torch.float32).reshape(-1, 1).expand(obs.shape[0], 1)
+    return torch.cat([obs, step / STEP_SCALE], -1)
+
+
+def episode_steps(episode: np.ndarray) -> np.ndarray:
+    """Index of each row within its (contiguous) episode."""
+    starts = np.r_[0, np.nonzero(np.diff(episode))[0] + 1]
+    steps = np.arange(len(episode))
+    return steps - np.repeat(starts, np.diff(np.r_[starts, len(episode)]))
+
+
+class BCPolicy:
+    """``act(obs) -> (B, 8)`` joint targets and gripper command, from a checkpoint."""
+
+    def __init__(self, net: BCNet, stats: dict[str, torch.Tensor], config: BCConfig, task: str):
+        self.net, self.stats, self.config, self.task = net.eval(), stats, config, task
+        self.t = 0
+
+    @classmethod
+    def load(cls, path: str | Path, device: str = "cpu") -> BCPolicy:
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"BC checkpoint not found: {path}")
+        try:
+            ck = torch.load(path, map_location=device, weights_only=False)
+            net = BCNet(ck["obs_dim"], ck["act_dim"], ck["config"]["hidden"], ck["config"]["layers"])
+            net.load_state_dict(ck["weights"])
+        except Exception as e:
+            raise ValueError(f"{path} is not a readable BC checkpoint: {e}") from e
+        return cls(net, ck["stats"], BCConfig(**ck["config"]), ck["task"])
+
+    def reset(self, seed: int | None = None) -> None:
+        self.t = 0
+
+    @torch.no_grad()
+    def act(self, obs) -> torch.Tensor:
+        s = self.stats
+        obs = torch.as_tensor(obs, dtype=torch.float32).reshape(-1, s["obs_mean"].shape[0] - 1)
+        x = (with_step(obs, self.t) - s["obs_mean"]) / s["obs_std"]
+        self.t += 1
+        a = self.net(x) * s["act_std"] + s["act_mean"]
+        a[:, -1] = torch.where(a[:, -1] >= 0, torch.ones_like(a[:, -1]), -torch.ones_like(a[:, -1]))
+        return a
+
+
+def collect_demos(task: str, n: int, path: Path, progress: bool = True) -> dict[str, np.ndarray]:
+    """``n`` clean expert episodes (seeds 100000 + i): observations, actions, episode ids.
+
+    Seeds start at 100000 so that no demonstration scene is an evaluation scene.
+    """
+    from ms_graspcorrect.baselines import ScriptedExpert
+    from ms_graspcorrect.envs import make_env
+
+    data = dict(np.load(path)) if path.is_file() else dict(obs=np.zeros((0, 0), np.float32), act=np.zeros((0, 8), np.float32),
+                                                             episode=np.zeros(0, np.int64))
+    have = len(np.unique(data["episode"]))
+    if have >= n:
+        return data
+    env = make_env(task)
+    expert = ScriptedExpert(env)
+    obs_l, act_l, ep_l = [data["obs"]] if have else [], [data["act"]] if have else [], [data["episode"]] if have else []
+    for i in tqdm(range(have, n), desc=f"demos {task}", disable=not progress):
+        obs, _ = env.reset(seed=100000 + i)
+        expert.reset(100000 + i)
+        o, a = [], []
+        info = {}
+        for _ in range(expert.horizon):
+            act = expert.act()
+            o.append(obs[0].cpu().numpy())
+            a.append(act[0].cpu().numpy())
+            obs, _, _, _, info = env.step(act)
+        if not bool(info["success"][0]):
+            continue  # only successful demonstrations
+        obs_l.append(np.stack(o).astype(np.float32))
+        act_l.append(np.stack(a).astype(np.float32))
+        ep_l.append(np.full(len(o), i))
+    env.close()
+    data = dict(obs=np.concatenate(obs_l), act=np.concatenate(act_l), episode=np.concatenate(ep_l))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, **data)
+    os.replace(tmp, path)
+    return data
+
+
+def train(task: str, data: dict[str, np.ndarray], out: Path, config: BCConfig = BCConfig(),
+          progress: bool = True) -> BCPolicy:
+    torch.manual_seed(config.seed)
+    obs = with_step(torch.as_tensor(data["obs"]), episode_steps(data["episode"]))
+    act = torch.as_tensor(data["act"])
+    stats = dict(obs_mean=obs.mean(0), obs_std=obs.std(0).clamp(min=1e-3), act_mean=act.mean(0),
+                 act_std=act.std(0).clamp(min=1e-3))
+    x, y = (obs - stats["obs_mean"]) / stats["obs_std"], (act - stats["act_mean"]) / stats["act_std"]
+    net = BCNet(obs.shape[1], act.shape[1], config.hidden, config.layers)
+    opt = torch.optim.Adam(net.parameters(), lr=config.lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, config.steps)
+    g = torch.Generator().manual_seed(config.seed)
+    bar = tqdm(range(config.steps), desc=f"bc {task}", disable=not progress)
+    for _ in bar:
+        idx = torch.randint(0, len(x), (config.batch,), generator=g)
+        loss = nn.functional.mse_loss(net(x[idx]), y[idx])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        sched.step()
+        bar.set_postfix(loss=f"{loss.item():.4f}")
+    out.mkdir(parents=True, exist_ok=True)
+    ck = dict(weights=net.state_dict(), stats=stats, config=asdict(config), task=task, obs_dim=obs.shape[1],
+              act_dim=act.shape[1], demos=int(len(np.unique(data["episode"]))))
+    tmp = out / "bc.pt.tmp"
+    torch.save(ck, tmp)
+    os.replace(tmp, out / "bc.pt")
+    return BCPolicy(net, stats, config, task)
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--task", nargs="+", required=True)
+    ap.add_argument("--demos", type=int, default=60)
+    ap.add_argument("--steps", type=int, default=BCConfig.steps)
+    ap.add_argument("--out", type=Path, default=Path("results/bc"))
+    args = ap.parse_args(argv)
+    for task in args.task:
+        data = collect_demos(task, args.demos, args.out / task / "demos.npz")
+        train(task, data, args.out / task, BCConfig(steps=args.steps))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,99 @@
+"""Policies under test, behind one interface: ``reset(seed)`` after ``env.reset`` and ``act(obs)``
+(and optionally a ``done`` property: the episode may end early once it is true).
+
+``load_policy(spec, env, task)`` understands:
+
+- ``expert``: the scripted expert with the default grasp noise (:class:`GraspNoise`);
+- ``expert-clean``: the same without noise;
+- ``bc`` / ``bc:<path>``: the behaviour-cloned MLP (:mod:`.bc_policy`); plain ``bc`` reads
+  ``<bc_dir>/<task>/bc.pt``;
+- ``<file>.pt`` / ``torchscript:<file>``: a TorchScript module mapping the flat observation tensor
+  (B, obs_dim) to the action (B, act_dim);
+- ``<module>:<factory>``: ``factory(env)`` from an importable module, returning an object with
+  ``act(obs)`` (and optionally ``reset(seed)``) or a plain callable ``obs -> action``.
+
+For a policy trained with ManiSkill's own baselines (e.g. ``examples/baselines/ppo``), write a
+factory that rebuilds its ``Agent``, loads the checkpoint and returns
+``lambda obs: agent.get_action(obs, deterministic=True)``; see docs/results.md.
+"""
+
+from __future__ import annotations
+
+import importlib
+import warnings
+from pathlib import Path
+
+import torch
+
+from .grasp_noise import GraspNoise
+from .scripted_expert import ScriptedExpert
+
+
+class ExpertPolicy:
+    def __init__(self, env, noise: GraspNoise | None = None, noise_seed: int = 0):
+        self.expert = ScriptedExpert(env, noise=noise, noise_seed=noise_seed)
+
+    def reset(self, seed: int) -> None:
+        self.expert.reset(seed)
+
+    def act(self, obs=None) -> torch.Tensor:
+        return self.expert.act()
+
+    @property
+    def done(self) -> bool:
+        """The plan has run out and the arm has held its last target for a few steps."""
+        return self.expert._t >= self.expert.horizon + 5
+
+
+class CallablePolicy:
+    """Adapts a callable ``obs -> action`` (and an optional ``reset``) to the interface."""
+
+    def __init__(self, fn, name: str):
+        self.fn, self.name = fn, name
+
+    def reset(self, seed: int) -> None:
+        reset = getattr(self.fn, "reset", None)
+        if callable(reset):
+            reset(seed)
+
+    @torch.no_grad()
+    def act(self, obs) -> torch.Tensor:
+        act = getattr(self.fn, "act", None)
+        return act(obs) if callable(act) else self.fn(obs)
+
+
+def load_policy(spec: str, env, task: str, bc_dir: str | Path = "results/bc"):
+    """A policy for ``env`` (see the module docstring for the spec forms)."""
+    if spec == "expert":
+        return ExpertPolicy(env, GraspNoise())
+    if spec == "expert-clean":
+        return ExpertPolicy(env, GraspNoise.none())
+    if spec == "bc" or spec.startswith("bc:"):
+        from .bc_policy import BCPolicy
+
+        path = Path(bc_dir) / task / "bc.pt" if spec == "bc" else Path(spec[3:])
+        if not path.is_file():
+            raise FileNotFoundError(f"no BC checkpoint for {task} at {path}; train one with "
+                                    f"`python -m ms_graspcorrect.baselines.bc_policy --task {task} --out {Path(bc_dir)}`")
+        return CallablePolicy(BCPolicy.load(path), spec)
+    if spec.endswith(".pt") or spec.startswith("torchscript:"):
+        path = Path(spec.removeprefix("torchscript:"))
+        if not path.is_file():
+            raise FileNotFoundError(f"TorchScript policy not found: {path}")
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", DeprecationWarning)
+                module = torch.jit.load(str(path), map_location="cpu").eval()
+        except Exception as e:
+            raise ValueError(f"{path} is not a loadable TorchScript policy: {e}") from e
+        return CallablePolicy(module, spec)
+    if ":" in spec:
+        mod_name, _, attr = spec.partition(":")
+        try:
+            factory = getattr(importlib.import_module(mod_name), attr)
+        except (ImportError, AttributeError) as e:
+            raise ValueError(f"cannot load policy factory {spec!r}: {e}") from e
+        policy = factory(env)
+        return policy if callable(getattr(policy, "act", None)) and callable(getattr(policy, "reset", None)) \
+            else CallablePolicy(policy, spec)
+    raise ValueError(f"unknown policy spec {spec!r}: use expert, expert-clean, bc, bc:<path>, <file>.pt or module:factory")

@@ -1,0 +1,74 @@
+"""Cost of the GraspCorrect hook on this CPU: a table, no assertions.
+
+    .venv/bin/python benchmarks/hook_cost.py [--seeds 3]
+
+1. Overhead per env step when the hook does not fire: the expert's approach (every step before its
+   grasp moment) stepped through the bare env and through the hook, same seeds, state obs.
+2. Local compute per correction, by stage (frames = rendering o_t(g)-W from a state snapshot and
+   o_t(g); detection with the offline selector; goal image; action; IK plan), from the hook's own
+   records. The offline selector makes no VLM call; with a VLM the detection makes 9 calls
+   (benchmarks/detection_cost.py measures its local part), whose network time adds to this.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
+from ms_graspcorrect.correction import CorrectionConfig, GraspCorrect
+from ms_graspcorrect.envs import make_env
+from ms_graspcorrect.tasks import TASK_IDS
+
+STAGES = ("frames", "detection", "goal", "action", "plan", "total")
+
+
+def approach_ms(env, stepper, seed: int) -> float:
+    expert = ScriptedExpert(env, noise=GraspNoise())
+    stepper.reset(seed=seed)
+    expert.reset(seed)
+    n = expert.grasp_step - 1
+    t0 = time.perf_counter()
+    for _ in range(n):
+        stepper.step(expert.act())
+    return (time.perf_counter() - t0) / n * 1000
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", type=int, default=3)
+    args = ap.parse_args()
+    rows = []
+    for task in TASK_IDS:
+        env = make_env(task, max_episode_steps=400)
+        hook = GraspCorrect(env, CorrectionConfig(compose_goal=True))
+        hook.reset(seed=0)  # the one-off shader compile happens here, outside the timing
+        bare = [approach_ms(env, env, s) for s in range(args.seeds)]
+        hooked = [approach_ms(env, hook, s) for s in range(args.seeds)]
+        stages = {k: [] for k in STAGES}
+        for s in range(args.seeds):
+            expert = ScriptedExpert(env, noise=GraspNoise())
+            hook.reset(seed=s)
+            expert.reset(s)
+            for _ in range(expert.horizon):
+                if not hook.correcting.any():
+                    a = expert.act()
+                _, _, _, _, info = hook.step(a)
+                for r in info.get("graspcorrect", []):
+                    if r["outcome"] != "pending":
+                        for k in STAGES:
+                            stages[k].append(r["seconds"].get(k, np.nan))
+        env.close()
+        b, h = np.median(bare), np.median(hooked)
+        rows.append((task, b, h, 100 * (h - b) / b, *(1000 * np.nanmedian(stages[k]) if stages[k] else np.nan for k in STAGES)))
+        print(f"done {task}", flush=True)
+    print("\n| task | ms/step bare | ms/step hooked, not firing | overhead | " + " | ".join(f"{k} ms" for k in STAGES) + " |")
+    print("|---|---|---|---|" + "---|" * len(STAGES))
+    for task, b, h, o, *st in rows:
+        print(f"| {task} | {b:.2f} | {h:.2f} | {o:+.1f}% | " + " | ".join(f"{x:.0f}" for x in st) + " |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,71 @@
+"""Success with and without GraspCorrect (and with the oracle stable grasp), per task and policy,
+in the paper's Table 1 form (mean +- std over placement seed sets; resumable; shardable):
+
+    ms-graspcorrect-evaluate --episodes 10 --out results/correction
+    ms-graspcorrect-evaluate --shard 0 --num-shards 2 ...   # and --shard 1 elsewhere, same --out
+
+Processes on one machine can share --out (each appends whole lines to episodes.jsonl). To spread
+the run over machines, give each machine a shard, copy the episodes.jsonl files into one folder as
+episodes-<k>.jsonl and run once more with --summarize-only on it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import tyro
+
+from ms_graspcorrect import correction_eval
+from ms_graspcorrect.tasks import TASK_IDS
+
+
+@dataclass
+class Args:
+    tasks: tuple[str, ...] = TASK_IDS
+    """Task ids (this package's and the stock PickCube-v1, StackCube-v1, PegInsertionSide-v1, PlugCharger-v1)."""
+    policies: tuple[str, ...] = ("expert", "bc")
+    """Policy specs: expert, expert-clean, bc, bc:<path>, <file>.pt (TorchScript), module:factory."""
+    conditions: tuple[str, ...] = correction_eval.CONDITIONS
+    """without, with, oracle, with-gcbc, with-<detection ablation>."""
+    seed_sets: int = 3
+    """Placement seed sets (the paper's 3 seeds); episode i of set s uses seed 1000 s + i."""
+    episodes: int = 10
+    """Episodes per seed set."""
+    out: Path = Path("results/correction")
+    shard: int = 0
+    num_shards: int = 1
+    bc_dir: str = "results/bc"
+    """Where `bc` finds <task>/bc.pt."""
+    checkpoint: str | None = None
+    """GCBC checkpoint for the with-gcbc condition."""
+    videos: int = 0
+    """Also record this many episodes per (task, policy, condition) as mp4 (slow: renders every step)."""
+    summarize_only: bool = False
+    """Only rebuild the summary from <out>/*.jsonl."""
+    quiet: bool = False
+
+
+def main(argv: list[str] | None = None) -> str:
+    args = tyro.cli(Args, args=argv)
+    if args.summarize_only:
+        from ms_graspcorrect.jsonl import read_results
+
+        rows = [r for p in sorted(args.out.glob("*.jsonl")) for r in read_results(p)]
+    else:
+        rows = correction_eval.evaluate(args.tasks, args.policies, args.conditions, args.out, args.seed_sets,
+                                        args.episodes, args.shard, args.num_shards, args.bc_dir, args.checkpoint,
+                                        progress=not args.quiet)
+        for task in args.tasks:
+            for pol in args.policies:
+                for cond in args.conditions:
+                    for i in range(args.videos):
+                        correction_eval.record_video(task, pol, cond, i,
+                                                     args.out / "videos" / f"{task}_{pol}_{cond}_seed{i}.mp4", args.bc_dir)
+    table = correction_eval.write_summary(rows, args.out, args.conditions)
+    print(table)
+    return table
+
+
+if __name__ == "__main__":
+    main()

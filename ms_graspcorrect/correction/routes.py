@@ -1,0 +1,112 @@
+"""Action generation routes: from the stages' outputs to the corrected TCP pose.
+
+- :class:`GeometricRoute`: straight from the detected 3D contacts (the goal TCP of
+  :func:`ms_graspcorrect.goal.goal_tcp_pose`); needs no weights.
+- :class:`GCBCRoute`: the paper's goal-conditioned diffusion policy on (o_t(g), o*_t(g), a_t(g)),
+  from a local checkpoint (:mod:`ms_graspcorrect.training`).
+- :class:`OracleRoute`: the task's reference stable grasp, for the evaluation's upper bound.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from ms_graspcorrect.goal import GoalImage, goal_tcp_pose
+
+
+@dataclass
+class CorrectionContext:
+    """What the stages produced for one env at its grasp moment (world frame unless noted)."""
+
+    env: object
+    b: int
+    frame: object  # CameraFrame at t(g), env b only
+    pre_frame: object  # CameraFrame at t(g)-W, env b only
+    tcp_world: np.ndarray  # (4, 4) at t(g)
+    action: np.ndarray  # (8,) the grasp action [p, q wxyz, gripper] in the robot-base frame
+    contacts: np.ndarray | None = None  # (2, 3)
+    goal: GoalImage | None = None
+    extra: dict = field(default_factory=dict)
+
+
+class ActionRoute(Protocol):
+    name: str
+    needs_goal_image: bool
+
+    def corrected_pose(self, ctx: CorrectionContext) -> np.ndarray:
+        """(4, 4) corrected TCP pose in the world; raise ``ValueError`` when there is none."""
+
+
+class GeometricRoute:
+    name = "geometric"
+    needs_goal_image = False
+
+    def __init__(self, contact_offset=(0.0, 0.0, 0.0005)):
+        self.contact_offset = contact_offset
+
+    def corrected_pose(self, ctx: CorrectionContext) -> np.ndarray:
+        if ctx.contacts is None:
+            raise ValueError("the geometric route needs the detected contacts")
+        return goal_tcp_pose(np.asarray(ctx.contacts, dtype=np.float64), ctx.tcp_world, self.contact_offset)
+
+
+class OracleRoute:
+    """The stable grasp the task defines (``reference_grasp()``), nearest of its two symmetric turns."""
+
+    name = "oracle"
+    needs_goal_image = False
+
+    def corrected_pose(self, ctx: CorrectionContext) -> np.ndarray:
+        from ms_graspcorrect.baselines.stock_tasks import grasp_spec
+
+        ref = grasp_spec(ctx.env.unwrapped).reference_grasp().to_transformation_matrix()[ctx.b].cpu().numpy()
+        ref = ref.astype(np.float64)
+        if ref[:3, 1] @ ctx.tcp_world[:3, 1] < 0:  # the jaws are symmetric: the smaller turn
+            ref[:3, :2] *= -1
+        return ref
+
+
+class GCBCRoute:
+    """The GCBC diffusion policy from a local checkpoint: a^o = pi(o_t(g), o*_t(g), a_t(g))."""
+
+    name = "gcbc"
+    needs_goal_image = True
+
+    def __init__(self, checkpoint, device: str = "cpu", seed: int = 0):
+        from ms_graspcorrect.training.policy import GCBCPolicy
+
+        self.policy = GCBCPolicy.load(checkpoint, device=device)
+        self.seed = seed
+
+    def corrected_pose(self, ctx: CorrectionContext) -> np.ndarray:
+        if ctx.goal is None or not ctx.goal.ok:
+            raise ValueError("the GCBC route needs a goal image")
+        a_o = self.policy.correct(ctx.frame.rgb[0], ctx.goal.rgb, ctx.action, seed=self.seed)
+        base = ctx.env.unwrapped.agent.robot.pose.to_transformation_matrix()[ctx.b].cpu().numpy().astype(np.float64)
+        return base @ pose_matrix(a_o[:3], a_o[3:7])
+
+
+def pose_matrix(p, q_wxyz) -> np.ndarray:
+    w, x, y, z = np.asarray(q_wxyz, dtype=np.float64) / np.linalg.norm(q_wxyz)
+    m = np.eye(4)
+    m[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                 [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                 [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
+    m[:3, 3] = p
+    return m
+
+
+def make_route(name: str, checkpoint=None) -> ActionRoute:
+    if name == "geometric":
+        return GeometricRoute()
+    if name == "oracle":
+        return OracleRoute()
+    if name == "gcbc":
+        if checkpoint is None:
+            raise ValueError("route='gcbc' needs a checkpoint: the path of a GCBC checkpoint trained with "
+                             "ms-graspcorrect-train (or use route='geometric', which needs no weights)")
+        return GCBCRoute(checkpoint)
+    raise ValueError(f"unknown action route {name!r}; choose geometric, gcbc or oracle")

@@ -1,0 +1,204 @@
+"""With/without evaluation of the hook: tasks x policies x conditions x placement seed sets x episodes.
+
+Conditions:
+
+- ``without``: the policy alone;
+- ``with``: wrapped in :class:`GraspCorrect` (offline detection, goal image, geometric action);
+- ``oracle``: wrapped, but the corrected pose is the task's reference stable grasp (the same
+  execution, the best grasp a correction could pick);
+- ``with-<ablation>``: ``with`` with a detection ablation of the paper's Table 3
+  (``no-guided-prompting``, ``no-object-aware-sampling``, ``pivot``);
+- ``with-gcbc``: ``with`` whose action comes from a GCBC checkpoint.
+
+Episode ``i`` of seed set ``s`` resets with seed ``1000 * s + i`` in every condition, and a noisy
+policy draws the same noise for the same seed, so the conditions differ only by the hook. While the
+hook executes a correction its env's actions are ignored, so the loop does not step the policy
+(policies with an internal clock, like the scripted expert, wait). Rows are appended to
+``episodes.jsonl`` as they finish; a rerun resumes; ``shard``/``num_shards`` split the jobs.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from ms_graspcorrect.correction import CorrectionConfig, GraspCorrect
+from ms_graspcorrect.detection.detector import GraspDetector
+from ms_graspcorrect.envs import make_env
+from ms_graspcorrect.jsonl import append_row, read_results
+
+MAX_STEPS = 300
+CONDITIONS = ("without", "with", "oracle")
+
+
+def hook_for(env, condition: str, checkpoint: str | None = None, log_dir: str | None = None) -> GraspCorrect | None:
+    """The hook a condition wraps ``env`` in (``None`` for ``without``)."""
+    from ms_graspcorrect.detection_eval import ABLATIONS
+
+    if condition == "without":
+        return None
+    cfg = CorrectionConfig(compose_goal=False, log_dir=log_dir)
+    if condition == "with":
+        return GraspCorrect(env, cfg)
+    if condition == "oracle":
+        return GraspCorrect(env, replace(cfg, route="oracle"))
+    if condition == "with-gcbc":
+        if checkpoint is None:
+            raise ValueError("condition 'with-gcbc' needs --checkpoint (a GCBC checkpoint)")
+        return GraspCorrect(env, replace(cfg, route="gcbc", checkpoint=str(checkpoint)))
+    name = condition.removeprefix("with-")
+    if condition.startswith("with-") and name in ABLATIONS:
+        return GraspCorrect(env, cfg, detector=GraspDetector(config=ABLATIONS[name]))
+    raise ValueError(f"unknown condition {condition!r}: use without, with, oracle, with-gcbc or "
+                     f"with-<{'|'.join(ABLATIONS)}>")
+
+
+def run_episode(env, hook: GraspCorrect | None, policy, seed: int, max_steps: int = MAX_STEPS,
+                frames: list | None = None) -> dict:
+    """One episode: ``max_steps`` steps, or fewer if the policy says it is ``done``. Returns its row
+    (success at the last step, and the correction if any)."""
+    e = hook if hook is not None else env
+    obs, _ = e.reset(seed=seed)
+    policy.reset(seed)
+    records, info, idle, last = [], {}, None, None
+    for _ in range(max_steps):
+        if hook is not None and hook.correcting.any():
+            idle = torch.zeros_like(last) if idle is None else idle
+            a = idle  # ignored by the hook for the correcting env
+        else:
+            a = last = policy.act(obs)
+        obs, _, _, _, info = e.step(a)
+        records += info.get("graspcorrect", [])
+        if frames is not None:
+            img = env.render()
+            frames.append(img[0].cpu().numpy() if torch.is_tensor(img) else img)
+        if getattr(policy, "done", False):
+            break
+    row = dict(seed=seed, success=bool(info["success"][0]))
+    final = [r for r in records if r["outcome"] != "pending"]
+    if final:
+        r = final[-1]
+        row.update(outcome=r["outcome"], reason=r["reason"], shift_mm=r["shift_mm"], turn_deg=r["turn_deg"],
+                   step=r["step"], seconds=r["seconds"], vlm_calls=r["vlm_calls"])
+    elif hook is not None:
+        row.update(outcome="not-triggered")
+    return row
+
+
+def jobs(tasks, policies, conditions, seed_sets, episodes):
+    return [(t, p, c, s, i) for t in tasks for p in policies for c in conditions for s in range(seed_sets)
+            for i in range(episodes)]
+
+
+def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episodes: int = 10,
+             shard: int = 0, num_shards: int = 1, bc_dir: str = "results/bc", checkpoint: str | None = None,
+             progress: bool = True) -> list[dict]:
+    from ms_graspcorrect.baselines.policies import load_policy
+
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "episodes.jsonl"
+    done = {(r["task"], r["policy"], r["condition"], r["seed_set"], r["episode"]) for r in read_results(path)}
+    todo = [j for k, j in enumerate(jobs(tasks, policies, conditions, seed_sets, episodes))
+            if k % num_shards == shard and j not in done]
+    envs, hooks, pols = {}, {}, {}
+    with path.open("a") as f:
+        for task, pol, cond, s, i in tqdm(todo, desc="episodes", disable=not progress):
+            if task not in envs:
+                for env in envs.values():
+                    env.close()
+                envs, hooks, pols = {task: make_env(task, max_episode_steps=MAX_STEPS)}, {}, {}
+            env = envs[task]
+            if cond not in hooks:
+                hooks[cond] = hook_for(env, cond, checkpoint)
+            if pol not in pols:
+                pols[pol] = load_policy(pol, env, task, bc_dir)
+            row = run_episode(env, hooks[cond], pols[pol], seed=1000 * s + i)
+            append_row(f, dict(task=task, policy=pol, condition=cond, seed_set=s, episode=i, **row))
+    return read_results(path)
+
+
+def summarize(rows: list[dict]) -> dict:
+    """Success rate per (task, policy, condition): per seed set, mean and std over seed sets."""
+    per = defaultdict(lambda: defaultdict(list))
+    for r in rows:
+        per[(r["task"], r["policy"], r["condition"])][r["seed_set"]].append(r["success"])
+    out = {}
+    for key, sets in per.items():
+        rates = [100 * float(np.mean(v)) for _, v in sorted(sets.items())]
+        out["|".join(key)] = dict(task=key[0], policy=key[1], condition=key[2], rates=rates,
+                                  mean=float(np.mean(rates)), std=float(np.std(rates)),
+                                  episodes=int(sum(len(v) for v in sets.values())))
+    return out
+
+
+def table_1(summary: dict, conditions=CONDITIONS) -> str:
+    """Markdown in the paper's Table 1 form: rows policy x condition, columns tasks + average."""
+    tasks = sorted({v["task"] for v in summary.values()}, key=_task_order)
+    policies = sorted({v["policy"] for v in summary.values()})
+    lines = ["| policy | condition | " + " | ".join(t.removesuffix("-v1") for t in tasks) + " | average |",
+             "|---|---|" + "---|" * (len(tasks) + 1)]
+    for pol in policies:
+        for cond in conditions:
+            cells, means = [], []
+            for t in tasks:
+                v = summary.get(f"{t}|{pol}|{cond}")
+                cells.append("" if v is None else f"{v['mean']:.1f} ± {v['std']:.1f}")
+                if v is not None:
+                    means.append(v["mean"])
+            if any(cells):
+                avg = f"{np.mean(means):.1f}" if len(means) == len(tasks) else ""
+                lines.append(f"| {pol} | {cond} | " + " | ".join(cells) + f" | {avg} |")
+        gaps = []
+        for t in tasks:
+            w, wo, o = (summary.get(f"{t}|{pol}|{c}") for c in ("with", "without", "oracle"))
+            if w and wo and o and o["mean"] > wo["mean"]:
+                gaps.append((w["mean"] - wo["mean"]) / (o["mean"] - wo["mean"]))
+        if gaps:
+            lines.append(f"| {pol} | gap closed (with - without) / (oracle - without) | "
+                         + " | ".join("" for _ in tasks) + f" | {np.mean(gaps):.2f} |")
+    return "\n".join(lines)
+
+
+def _task_order(t: str) -> tuple:
+    from ms_graspcorrect.envs import STOCK_TASK_IDS
+    from ms_graspcorrect.tasks import TASK_IDS
+
+    order = list(TASK_IDS) + list(STOCK_TASK_IDS)
+    return (order.index(t) if t in order else len(order), t)
+
+
+def write_summary(rows: list[dict], out: Path, conditions=CONDITIONS) -> str:
+    summary = summarize(rows)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    with (out / "summary.csv").open("w") as f:
+        f.write("task,policy,condition,episodes,mean,std,rates\n")
+        for v in summary.values():
+            f.write(f"{v['task']},{v['policy']},{v['condition']},{v['episodes']},{v['mean']:.2f},{v['std']:.2f},"
+                    f"{' '.join(f'{r:.1f}' for r in v['rates'])}\n")
+    conds = [c for c in conditions if any(v["condition"] == c for v in summary.values())]
+    table = table_1(summary, conds)
+    (out / "summary.md").write_text(table + "\n")
+    return table
+
+
+def record_video(task: str, policy_spec: str, condition: str, seed: int, path: Path, bc_dir: str = "results/bc",
+                 fps: int = 20) -> dict:
+    """An mp4 of one episode from the env's render camera (rendering every step: slow, ~0.3 s a frame)."""
+    import imageio.v2 as imageio
+
+    from ms_graspcorrect.baselines.policies import load_policy
+
+    env = make_env(task, render=True, max_episode_steps=MAX_STEPS)
+    hook = hook_for(env, condition)
+    frames: list = []
+    row = run_episode(env, hook, load_policy(policy_spec, env, task, bc_dir), seed, frames=frames)
+    env.close()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    imageio.mimsave(path, [np.asarray(f, dtype=np.uint8) for f in frames], fps=fps)
+    return row

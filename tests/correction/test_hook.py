@@ -1,0 +1,166 @@
+"""The hook end to end in the real simulator: trigger, stages, execution per control mode, fail-safe."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
+from ms_graspcorrect.correction import CorrectionConfig, GraspCorrect, control_action
+from ms_graspcorrect.detection.detector import GraspDetector
+from ms_graspcorrect.detection.selectors import VLMSelector
+from ms_graspcorrect.detection.vlm import OpenAIChatVLM, VLMConfig
+from ms_graspcorrect.envs import make_env
+from ms_graspcorrect.goal_eval import hidden
+from tests.detection.chat_server import ChatServer
+
+
+def run(env, hooked, seed, noise=GraspNoise(), extra_steps=30):
+    """The noisy expert's episode through ``hooked``; returns (records, final info, TCP after each step)."""
+    expert = ScriptedExpert(env, noise=noise)
+    hooked.reset(seed=seed)
+    expert.reset(seed)
+    records, tcps, info = [], [], {}
+    for _ in range(expert.horizon + extra_steps):
+        _, _, _, _, info = hooked.step(expert.act())
+        records += info.get("graspcorrect", [])
+        tcps.append(env.unwrapped.agent.tcp.pose.to_transformation_matrix()[0].cpu().numpy())
+    return records, info, tcps
+
+
+def test_stock_task_end_to_end_with_logs_and_rerun(tmp_path):
+    env = make_env("PickCube-v1", max_episode_steps=400)
+    cfg = CorrectionConfig(log_dir=str(tmp_path / "log"), rerun_path=str(tmp_path / "rec.rrd"))
+    hooked = GraspCorrect(env, cfg)
+    records, info, tcps = run(env, hooked, seed=1)
+    starts = [r for r in records if r["outcome"] == "pending"]
+    done = [r for r in records if r["outcome"] == "corrected"]
+    assert len(starts) == 1 and len(done) == 1, records
+    rec = done[0]
+    assert rec["target"] == "cube" and rec["detection_ok"] and rec["goal_ok"]
+    assert set(rec["seconds"]) >= {"frames", "detection", "goal", "action", "plan", "total"}
+    # When the jaws close, the TCP stands at the corrected pose (within 1 cm).
+    end = tcps[rec["step"] + rec["executed_steps"] - 1]
+    assert np.linalg.norm(end[:3, 3] - np.asarray(rec["corrected_tcp"])[:3, 3]) < 0.01
+    log = [json.loads(line) for line in (tmp_path / "log" / "corrections.jsonl").read_text().splitlines()]
+    assert [r["outcome"] for r in log] == ["corrected"]
+    images = list((tmp_path / "log" / "images").glob("*/*.png"))
+    assert {"pre_grasp.png", "grasp.png", "goal.png"} <= {p.name for p in images}
+    hooked.close()
+    assert (tmp_path / "rec.rrd").stat().st_size > 10_000
+    env.close()
+
+
+class FarRoute:
+    """A route whose corrected pose is 1.5 m in front of the robot: out of reach."""
+
+    name = "far"
+    needs_goal_image = False
+
+    def corrected_pose(self, ctx):
+        pose = ctx.tcp_world.copy()
+        pose[:3, 3] += [1.5, 0.0, 0.0]
+        return pose
+
+
+def _policy_trajectory(env, seed):
+    expert = ScriptedExpert(env, noise=GraspNoise())
+    env.reset(seed=seed)
+    expert.reset(seed)
+    for _ in range(expert.grasp_step + 5):
+        env.step(expert.act())
+    return env.unwrapped.agent.tcp.pose.p[0].cpu().numpy(), expert.grasp_step
+
+
+def _assert_kept(env, hooked, seed, reason):
+    records, info, tcps = run(env, hooked, seed=seed)
+    assert [r["outcome"] for r in records] == ["kept-policy-grasp"], records
+    assert reason in records[0]["reason"]
+    assert not hooked.correcting.any()
+    # The policy's own grasp went ahead: the TCP follows the unhooked run.
+    plain, grasp_step = _policy_trajectory(env, seed)
+    assert records[0]["step"] == grasp_step
+    np.testing.assert_allclose(tcps[grasp_step + 4][:3, 3], plain, atol=2e-3)
+
+
+def test_unreachable_pose_keeps_the_policy_grasp(state_env):
+    env = state_env("StackBlocks-v1")
+    hooked = GraspCorrect(env, CorrectionConfig(max_shift=5.0, max_turn_deg=180.0), route=FarRoute())
+    _assert_kept(env, hooked, seed=2, reason="unreachable")
+
+
+def test_too_far_a_correction_is_refused(state_env):
+    env = state_env("StackBlocks-v1")
+    hooked = GraspCorrect(env, CorrectionConfig(), route=FarRoute())
+    _assert_kept(env, hooked, seed=2, reason="too far")
+
+
+def test_detection_failure_keeps_the_policy_grasp(state_env):
+    """The target is invisible to the cameras (its render body hidden): no mask, no detection."""
+    env = state_env("StackBlocks-v1")
+    hooked = GraspCorrect(env, CorrectionConfig())
+    hooked.reset(seed=3)
+    with hidden(env, [int(env.unwrapped.target_segmentation_id[0])]):
+        _assert_kept(env, hooked, seed=3, reason="detection failed")
+
+
+def test_vlm_timeout_over_budget_keeps_the_policy_grasp(state_env):
+    env = state_env("StackBlocks-v1")
+    with ChatServer() as server:
+        server.script = [("sleep", 1.0)] * 20
+        vlm = OpenAIChatVLM(VLMConfig(base_url=server.url, model="m", api_key="", timeout_s=0.2, max_retries=0))
+        hooked = GraspCorrect(env, CorrectionConfig(stage_budget_s=1.0), detector=GraspDetector(selector=VLMSelector(vlm)))
+        _assert_kept(env, hooked, seed=2, reason="time budget")
+        assert len(server.requests) >= 1
+
+
+@pytest.mark.parametrize("mode", ["pd_joint_pos", "pd_joint_delta_pos", "pd_ee_pose", "pd_ee_delta_pose"])
+def test_execution_in_every_control_mode(mode):
+    env = make_env("PickCube-v1", control_mode=mode, max_episode_steps=400)
+    joint_env = make_env("PickCube-v1", max_episode_steps=400)  # plans the expert's joint targets
+    hooked = GraspCorrect(env, CorrectionConfig(route="oracle", compose_goal=False))
+    expert = ScriptedExpert(joint_env, noise=GraspNoise())
+    hooked.reset(seed=4)
+    joint_env.reset(seed=4)
+    expert.reset(4)
+    records, tcps = [], []
+    for _ in range(expert.horizon):
+        a = control_action(env, hooked.ik, expert.act())
+        _, _, _, _, info = hooked.step(a)
+        records += info.get("graspcorrect", [])
+        tcps.append(env.unwrapped.agent.tcp.pose.to_transformation_matrix()[0].cpu().numpy())
+    done = [r for r in records if r["outcome"] == "corrected"]
+    assert len(done) == 1, records
+    end = tcps[done[0]["step"] + done[0]["executed_steps"] - 1]
+    target = np.asarray(done[0]["corrected_tcp"])
+    assert np.linalg.norm(end[:3, 3] - target[:3, 3]) < 0.012, mode
+    turn = np.degrees(np.arccos(np.clip((np.trace(end[:3, :3].T @ target[:3, :3]) - 1) / 2, -1, 1)))
+    assert turn < 6, mode
+    env.close()
+    joint_env.close()
+
+
+def test_unsupported_control_mode_and_missing_camera_are_named():
+    with pytest.raises(ValueError, match="pd_ee_delta_pos'"):
+        GraspCorrect(make_env("PickCube-v1", control_mode="pd_ee_delta_pos"))
+    with pytest.raises(ValueError, match="panda_wristcam"):
+        GraspCorrect(make_env("PickCube-v1", robot_uids="panda"))
+    with pytest.raises(ValueError, match="checkpoint"):
+        GraspCorrect(make_env("PickCube-v1"), CorrectionConfig(route="gcbc"))
+
+
+def test_trigger_waits_for_the_grasp(state_env):
+    """No correction fires while the jaws are open and approaching, and none after they closed."""
+    env = state_env("StackBlocks-v1")
+    hooked = GraspCorrect(env, CorrectionConfig(route="oracle", compose_goal=False))
+    expert = ScriptedExpert(env, noise=GraspNoise())
+    hooked.reset(seed=5)
+    expert.reset(5)
+    steps = []
+    for t in range(expert.horizon):
+        _, _, _, _, info = hooked.step(expert.act())
+        steps += [(t, r["outcome"]) for r in info.get("graspcorrect", [])]
+    assert steps[0] == (expert.grasp_step, "pending") and len(steps) == 2
+

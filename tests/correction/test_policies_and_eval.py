@@ -1,0 +1,91 @@
+"""Policy loading, the learned BC policy's checkpoints, and the with/without evaluation."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from ms_graspcorrect import correction_eval
+from ms_graspcorrect.baselines.bc_policy import BCConfig, BCPolicy, collect_demos, train
+from ms_graspcorrect.baselines.policies import load_policy
+
+pytestmark = pytest.mark.filterwarnings("ignore:`torch.jit.script` is deprecated:DeprecationWarning")
+
+
+def test_policy_specs(state_env, tmp_path):
+    env = state_env("StackBlocks-v1")
+    obs, _ = env.reset(seed=0)
+    p = load_policy("tests.correction.policy_factory:make", env, "StackBlocks-v1")
+    p.reset(0)
+    a = p.act(obs)
+    assert a.shape == (1, 8) and a[0, -1] == 1
+    env.step(a)
+
+    class Zero(torch.nn.Module):
+        def forward(self, obs: torch.Tensor) -> torch.Tensor:
+            return torch.zeros(obs.shape[0], 8)
+
+    path = tmp_path / "policy.pt"
+    torch.jit.script(Zero()).save(str(path))
+    assert load_policy(str(path), env, "StackBlocks-v1").act(obs).shape == (1, 8)
+    with pytest.raises(FileNotFoundError, match="missing.pt"):
+        load_policy(str(tmp_path / "missing.pt"), env, "StackBlocks-v1")
+    with pytest.raises(FileNotFoundError, match="bc_policy --task StackBlocks-v1"):
+        load_policy("bc", env, "StackBlocks-v1", bc_dir=tmp_path)
+    with pytest.raises(ValueError, match="cannot load policy factory"):
+        load_policy("tests.correction.policy_factory:nope", env, "StackBlocks-v1")
+    with pytest.raises(ValueError, match="unknown policy spec"):
+        load_policy("ppo", env, "StackBlocks-v1")
+
+
+def test_bc_trains_saves_and_loads_exactly(tmp_path, state_env):
+    data = collect_demos("StackBlocks-v1", 2, tmp_path / "demos.npz", progress=False)
+    assert len(np.unique(data["episode"])) == 2 and data["obs"].shape[0] == data["act"].shape[0] > 100
+    again = collect_demos("StackBlocks-v1", 2, tmp_path / "demos.npz", progress=False)  # resumes: nothing new
+    assert np.array_equal(again["obs"], data["obs"])
+    policy = train("StackBlocks-v1", data, tmp_path, BCConfig(steps=300, batch=64), progress=False)
+    loaded = BCPolicy.load(tmp_path / "bc.pt")
+    obs = torch.as_tensor(data["obs"][:5])
+    for p in (policy, loaded):
+        p.reset()
+    np.testing.assert_array_equal(policy.act(obs).numpy(), loaded.act(obs).numpy())
+    # It imitates: the arm targets of the training rows are close to the expert's.
+    loaded.reset()
+    pred = torch.stack([loaded.act(torch.as_tensor(data["obs"][k:k + 1]))[0] for k in range(40)])
+    assert torch.abs(pred[:, :7] - torch.as_tensor(data["act"][:40, :7])).mean() < 0.1
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"\x00garbage")
+    with pytest.raises(ValueError, match="bad.pt"):
+        BCPolicy.load(bad)
+
+
+def test_evaluation_writes_resumes_and_tabulates(tmp_path):
+    out = tmp_path / "eval"
+    rows = correction_eval.evaluate(["PickCube-v1"], ["expert"], ["without", "oracle"], out, seed_sets=1, episodes=1,
+                                    progress=False)
+    assert {(r["condition"], r["seed"]) for r in rows} == {("without", 0), ("oracle", 0)}
+    oracle = next(r for r in rows if r["condition"] == "oracle")
+    assert oracle["outcome"] == "corrected" and oracle["shift_mm"] > 0
+    again = correction_eval.evaluate(["PickCube-v1"], ["expert"], ["without", "oracle"], out, seed_sets=1, episodes=1,
+                                     progress=False)
+    assert len(again) == 2  # resumed: nothing rerun, nothing duplicated
+    table = correction_eval.write_summary(again, out, ("without", "oracle"))
+    assert "| expert | oracle |" in table and (out / "summary.csv").is_file()
+    assert json.loads((out / "summary.json").read_text())
+
+
+def test_summary_is_mean_and_std_over_seed_sets():
+    rows = [dict(task="T", policy="p", condition=c, seed_set=s, episode=i, success=ok)
+            for c, per_set in (("without", [[1, 0], [0, 0], [1, 1]]), ("with", [[1, 1], [1, 0], [1, 1]]),
+                               ("oracle", [[1, 1], [1, 1], [1, 1]]))
+            for s, eps in enumerate(per_set) for i, ok in enumerate(eps)]
+    summary = correction_eval.summarize(rows)
+    assert summary["T|p|without"]["rates"] == [50.0, 0.0, 100.0]
+    assert summary["T|p|without"]["mean"] == pytest.approx(50.0)
+    assert summary["T|p|without"]["std"] == pytest.approx(np.std([50, 0, 100]))
+    table = correction_eval.table_1(summary)
+    # gap closed = (83.3 - 50) / (100 - 50)
+    assert "0.67" in table.splitlines()[-1]
