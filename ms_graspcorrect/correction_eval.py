@@ -91,28 +91,29 @@ def run_episode(env, hook: GraspCorrect | None, policy, seed: int, max_steps: in
     return row
 
 
-def jobs(tasks, policies, conditions, seed_sets, episodes):
-    return [(t, p, c, s, i) for t in tasks for p in policies for c in conditions for s in range(seed_sets)
-            for i in range(episodes)]
+def jobs(tasks, policies, conditions, seed_sets, episodes, first_seed_set: int = 0):
+    return [(t, p, c, s, i) for t in tasks for p in policies for c in conditions
+            for s in range(first_seed_set, first_seed_set + seed_sets) for i in range(episodes)]
 
 
 def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episodes: int = 10,
              shard: int = 0, num_shards: int = 1, bc_dir: str = "results/bc", checkpoint: str | None = None,
-             progress: bool = True) -> list[dict]:
+             control_mode: str = "pd_joint_pos", first_seed_set: int = 0, progress: bool = True) -> list[dict]:
     from ms_graspcorrect.baselines.policies import load_policy
 
     out.mkdir(parents=True, exist_ok=True)
     path = out / "episodes.jsonl"
-    done = {(r["task"], r["policy"], r["condition"], r["seed_set"], r["episode"]) for r in read_results(path)}
-    todo = [j for k, j in enumerate(jobs(tasks, policies, conditions, seed_sets, episodes))
-            if k % num_shards == shard and j not in done]
+    key = lambda r: (r["task"], r["policy"], r["condition"], r["seed_set"], r["episode"])  # noqa: E731
+    done = {key(r) for r in read_results(path)}
+    wanted = jobs(tasks, policies, conditions, seed_sets, episodes, first_seed_set)
+    todo = [j for k, j in enumerate(wanted) if k % num_shards == shard and j not in done]
     envs, hooks, pols = {}, {}, {}
     with path.open("a") as f:
         for task, pol, cond, s, i in tqdm(todo, desc="episodes", disable=not progress):
             if task not in envs:
                 for env in envs.values():
                     env.close()
-                envs, hooks, pols = {task: make_env(task, max_episode_steps=MAX_STEPS)}, {}, {}
+                envs, hooks, pols = {task: make_env(task, max_episode_steps=MAX_STEPS, control_mode=control_mode)}, {}, {}
             env = envs[task]
             if cond not in hooks:
                 hooks[cond] = hook_for(env, cond, checkpoint)
@@ -120,7 +121,8 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
                 pols[pol] = load_policy(pol, env, task, bc_dir)
             row = run_episode(env, hooks[cond], pols[pol], seed=1000 * s + i)
             append_row(f, dict(task=task, policy=pol, condition=cond, seed_set=s, episode=i, **row))
-    return read_results(path)
+    wanted = set(wanted)  # rows of other runs sharing the file (more episodes, other tasks) stay out
+    return [r for r in read_results(path) if key(r) in wanted]
 
 
 def summarize(rows: list[dict]) -> dict:

@@ -19,7 +19,7 @@ from ms_graspcorrect.detection.geometry import ObjectView
 from ms_graspcorrect.detection.segmenters import SimSegmenter
 from ms_graspcorrect.envs import make_env
 from ms_graspcorrect.grasp_moment import finger_pads
-from ms_graspcorrect.jsonl import append_row, read_results
+from ms_graspcorrect.jsonl import append_row, group_by, read_results
 
 
 def reference_contacts(env, seed: int) -> np.ndarray:
@@ -108,14 +108,10 @@ def evaluate(tasks, seeds, out: Path, configs: dict[str, DetectionConfig] | None
 
 def summary_table(rows: list[dict]) -> str:
     """Markdown: per task and config, on-object share and contact-error quantiles (mm)."""
-    from collections import defaultdict
-
-    groups = defaultdict(list)
-    for r in rows:
-        groups[(r["task"], r["config"])].append(r)
+    groups = group_by(rows, "task", "config")
     lines = ["| task | config | n | both contacts on object | 3D error median (mm) | p90 | xy error median (mm) | s/detection |",
              "|---|---|---|---|---|---|---|---|"]
-    for (task, cfg), rs in sorted(groups.items()):
+    for (task, cfg), rs in groups.items():
         e3 = np.concatenate([r.get("error_3d", [np.nan, np.nan]) for r in rs]) * 1000
         exy = np.concatenate([r.get("error_xy", [np.nan, np.nan]) for r in rs]) * 1000
         on = np.mean([r["ok"] for r in rs])

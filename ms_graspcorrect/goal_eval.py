@@ -24,7 +24,7 @@ from ms_graspcorrect.envs import make_env
 from ms_graspcorrect.goal import GoalComposer, GoalConfig, GoalImage, image_psnr, image_ssim, mask_iou
 from ms_graspcorrect.grasp_moment import (HAND_CAMERA, GraspMoment, close_and_read_pads, robot_segmentation_ids,
                                           run_to_grasp)
-from ms_graspcorrect.jsonl import append_row, read_results
+from ms_graspcorrect.jsonl import append_row, group_by, read_results
 
 CONFIGS = {
     "telea": GoalConfig(inpainter="telea"),
@@ -169,16 +169,12 @@ def evaluate(tasks, seeds, out: Path, configs: dict[str, GoalConfig] | None = No
 
 def summary_table(rows: list[dict]) -> str:
     """Markdown: per task and config, medians of IoU / PSNR / SSIM for the composite and the input."""
-    from collections import defaultdict
-
-    groups = defaultdict(list)
-    for r in rows:
-        groups[(r["task"], r["config"])].append(r)
+    groups = group_by(rows, "task", "config")
     med = lambda rs, k: np.nanmedian([r.get(k, np.nan) for r in rs])  # noqa: E731
     lines = ["| task | config | n | goal made | object IoU median (p10) | PSNR dB | SSIM | inpainting PSNR in the hole | "
              "input o_t(g): IoU / PSNR / SSIM | ms / goal |",
              "|---|---|---|---|---|---|---|---|---|---|"]
-    for (task, cfg), rs in sorted(groups.items()):
+    for (task, cfg), rs in groups.items():
         ious = [r.get("iou", np.nan) for r in rs]
         ms = np.nanmedian([r["seconds"]["total"] * 1000 for r in rs if "seconds" in r] or [np.nan])
         lines.append(f"| {task} | {cfg} | {len(rs)} | {100 * np.mean([r['ok'] for r in rs]):.0f}% | "

@@ -34,3 +34,11 @@ def read_results(path: Path) -> list[dict]:
             if line_no != len(lines):
                 raise ValueError(f"{path}: line {line_no} is not valid JSON; the file is corrupt") from None
     return out
+
+
+def group_by(rows, *keys: str) -> dict[tuple, list[dict]]:
+    """Rows grouped by the values of ``keys``, in sorted key order."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault(tuple(r[k] for k in keys), []).append(r)
+    return dict(sorted(groups.items()))

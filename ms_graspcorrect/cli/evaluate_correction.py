@@ -32,6 +32,8 @@ class Args:
     """Placement seed sets (the paper's 3 seeds); episode i of set s uses seed 1000 s + i."""
     episodes: int = 10
     """Episodes per seed set."""
+    first_seed_set: int = 0
+    """Index of the first seed set (e.g. 2 to stay clear of the seeds GCBC pairs were made from)."""
     out: Path = Path("results/correction")
     shard: int = 0
     num_shards: int = 1
@@ -39,6 +41,8 @@ class Args:
     """Where `bc` finds <task>/bc.pt."""
     checkpoint: str | None = None
     """GCBC checkpoint for the with-gcbc condition."""
+    control_mode: str = "pd_joint_pos"
+    """The envs' control mode (the scripted expert and BC need pd_joint_pos)."""
     videos: int = 0
     """Also record this many episodes per (task, policy, condition) as mp4 (slow: renders every step)."""
     summarize_only: bool = False
@@ -55,7 +59,7 @@ def main(argv: list[str] | None = None) -> str:
     else:
         rows = correction_eval.evaluate(args.tasks, args.policies, args.conditions, args.out, args.seed_sets,
                                         args.episodes, args.shard, args.num_shards, args.bc_dir, args.checkpoint,
-                                        progress=not args.quiet)
+                                        args.control_mode, args.first_seed_set, progress=not args.quiet)
         for task in args.tasks:
             for pol in args.policies:
                 for cond in args.conditions:

@@ -107,6 +107,6 @@ def make_route(name: str, checkpoint=None) -> ActionRoute:
     if name == "gcbc":
         if checkpoint is None:
             raise ValueError("route='gcbc' needs a checkpoint: the path of a GCBC checkpoint trained with "
-                             "ms-graspcorrect-train (or use route='geometric', which needs no weights)")
+                             "ms-graspcorrect-train-gcbc (or use route='geometric', which needs no weights)")
         return GCBCRoute(checkpoint)
     raise ValueError(f"unknown action route {name!r}; choose geometric, gcbc or oracle")

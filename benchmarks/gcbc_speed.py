@@ -1,0 +1,96 @@
+"""GCBC training throughput (samples/s) and inference time per correction on this machine.
+
+    OMP_NUM_THREADS=1 taskset -c 1 python benchmarks/gcbc_speed.py [--threads 1] [--paper-batch 32]
+
+Random images and actions (speed does not depend on content); the normaliser is fitted on random
+actions. The paper preset runs at a reduced batch on a CPU (``--paper-batch``); samples/s is
+per sample so it compares across batch sizes only roughly (larger batches are a bit more
+efficient). Inference = one correction (batch 1): encoder once + the reverse chain, with
+K = 1 and K = 8 samples, DDPM (100 steps) and DDIM (10 steps).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+
+from ms_graspcorrect.training.augment import augment
+from ms_graspcorrect.training.config import DiffusionConfig, cpu_preset, paper_preset, replace
+from ms_graspcorrect.training.model import GCBCModel
+
+
+def _policy(cfg):
+    torch.manual_seed(0)
+    p = GCBCModel(cfg)
+    a = torch.cat([torch.rand(64, 3) * 0.1 + 0.5, torch.nn.functional.normalize(torch.randn(64, 4), dim=-1)], -1)
+    b = a + 0.01 * torch.randn_like(a)
+    p.normalizer.fit(a, b)
+    return p
+
+
+def train_speed(cfg, batch: int, steps: int, device: str) -> float:
+    p = _policy(cfg).to(device).train()
+    opt = torch.optim.Adam(p.parameters(), lr=cfg.lr)
+    s = cfg.model.image_size
+    cur, goal = torch.rand(batch, 3, s, s), torch.rand(batch, 3, s, s)
+    a = p.normalizer.cond_mean.expand(batch, 7).clone()
+    g = torch.Generator().manual_seed(0)
+    times = []
+    for i in range(steps + 2):
+        t0 = time.perf_counter()
+        c, gl = augment(cur, goal, cfg.augment, g)
+        loss, _ = p(c.to(device), gl.to(device), a.to(device), (a + 0.01).to(device))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+        if i >= 2:
+            times.append(time.perf_counter() - t0)
+    return batch * len(times) / sum(times)
+
+
+def infer_ms(cfg, k: int, reps: int, device: str) -> float:
+    p = _policy(cfg).to(device).eval()
+    s = cfg.model.image_size
+    cur, goal = torch.rand(1, 3, s, s, device=device), torch.rand(1, 3, s, s, device=device)
+    a = p.normalizer.cond_mean[None].clone()
+    p.correct(cur, goal, a, num_samples=k)
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        p.correct(cur, goal, a, num_samples=k)
+    if device.startswith("cuda"):
+        torch.cuda.synchronize()
+    return 1000 * (time.perf_counter() - t0) / reps
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--paper-batch", type=int, default=16, help="batch of the paper preset on CPU (paper: 256)")
+    ap.add_argument("--steps", type=int, default=5)
+    ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    paper_batch = 256 if args.device.startswith("cuda") else args.paper_batch
+    rows = []
+    for name, cfg, batch in (("cpu", cpu_preset(), cpu_preset().batch_size), ("paper", paper_preset(), paper_batch)):
+        sps = train_speed(cfg, batch, args.steps, args.device)
+        inf = {}
+        for label, diff, k in (("ddpm100 K=1", DiffusionConfig(), 1), ("ddpm100 K=8", DiffusionConfig(), 8),
+                               ("ddim10 K=1", DiffusionConfig(inference="ddim", inference_steps=10), 1)):
+            inf[label] = infer_ms(replace(cfg, diffusion=diff), k, 5, args.device)
+        n = sum(x.numel() for x in _policy(cfg).parameters())
+        rows.append((name, batch, n, sps, inf))
+    print(f"device={args.device} threads={args.threads}")
+    print("| preset | params | train batch | train samples/s | infer ms (DDPM 100, K=1) | K=8 | DDIM 10, K=1 |")
+    print("|---|---|---|---|---|---|---|")
+    for name, batch, n, sps, inf in rows:
+        print(f"| {name} | {n / 1e6:.2f} M | {batch} | {sps:.1f} | {inf['ddpm100 K=1']:.1f} | {inf['ddpm100 K=8']:.1f} "
+              f"| {inf['ddim10 K=1']:.1f} |")
+
+
+if __name__ == "__main__":
+    main()

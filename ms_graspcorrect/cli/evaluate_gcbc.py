@@ -1,0 +1,64 @@
+"""Grasp accuracy of a trained GCBC policy on held-out pairs, per task, before and after correction:
+
+    ms-graspcorrect-evaluate-gcbc --checkpoint runs/gcbc_cpu/checkpoint.pt --data data/pairs \\
+        --out docs/results/gcbc --name cpu_real
+
+Held-out = the seeds of the checkpoint's split (seed % test_every == test_every - 1), never seen
+in training. Writes <out>/<name>.json and <out>/<name>.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import torch
+import tyro
+
+
+@dataclass
+class Args:
+    checkpoint: Path
+    """A checkpoint.pt written by ms-graspcorrect-train-gcbc."""
+    data: tuple[Path, ...] = (Path("data/pairs"),)
+    """Pair chunks, task folders or dataset roots."""
+    out: Path = Path("docs/results/gcbc")
+    name: str = "eval"
+    """Results are <out>/<name>.json and .md."""
+    tasks: tuple[str, ...] | None = None
+    goal: Literal["real", "composed"] | None = None
+    """Goal images at test time (default: what the policy was trained on)."""
+    goal_files: tuple[Path, ...] = ()
+    """Composed-goal files (training.compose_goals) for goal='composed' when the chunks have none."""
+    num_samples: int = 8
+    """Reverse chains averaged per correction."""
+    deterministic: bool = False
+    """Start from x_T = 0 and add no noise (one chain)."""
+    split: Literal["test", "train", "all"] = "test"
+    threads: int | None = None
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = tyro.cli(Args, args=argv)
+    from ms_graspcorrect.training import evaluate as ev
+    from ms_graspcorrect.training.data import PairDataset
+    from ms_graspcorrect.training.trainer import load_policy
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    policy = load_policy(args.checkpoint)
+    cfg = policy.config
+    data = PairDataset.load(list(args.data), goal=args.goal or cfg.goal, image_size=cfg.model.image_size, goal_files=list(args.goal_files) or None,
+                            tasks=args.tasks)
+    train, test = data.split(cfg.test_every)
+    subset = {"test": test, "train": train, "all": data}[args.split]
+    result = ev.evaluate(policy, subset, num_samples=args.num_samples, deterministic=args.deterministic)
+    result.update(checkpoint=str(args.checkpoint), split=args.split, goal=data.goal)
+    table = ev.write(result, args.out, args.name, title=f"{args.name}: {args.split} split, goal={data.goal}")
+    print(table)
+    return result
+
+
+if __name__ == "__main__":
+    main()

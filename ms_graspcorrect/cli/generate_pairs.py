@@ -1,0 +1,70 @@
+"""Generate the GCBC training pairs (o, a, o*, a*) per task; sharded and resumable:
+
+    ms-graspcorrect-pairs --pairs 200 --out data/pairs
+    ms-graspcorrect-pairs --shard 0 --num-shards 4 ...   # on four processes or machines
+
+A rerun skips the seeds already in complete chunks, so an interrupted run resumes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import tyro
+
+from ms_graspcorrect.baselines import GraspNoise
+from ms_graspcorrect.tasks import TASK_IDS
+from ms_graspcorrect.training import pairs
+
+
+@dataclass
+class Args:
+    tasks: tuple[str, ...] = TASK_IDS
+    """Task ids."""
+    pairs: int = 200
+    """Seeds seed_start .. seed_start+pairs-1 per task (the paper: 200 pairs per task). Seeds whose
+    IK fails are recorded as skipped, so a task can end with a few fewer pairs."""
+    seed_start: int = 0
+    """First env reset seed."""
+    out: Path = Path("data/pairs")
+    """Dataset root: chunks go to <out>/<task>/pairs_<first>-<last>.h5 (+ .json sidecar)."""
+    noise_seed: int = 0
+    """Seed of the grasp noise (mixed with each episode's seed)."""
+    noise_position: float = GraspNoise.position
+    """Grasp noise: radius (m) of the in-plane offset disc."""
+    noise_yaw_deg: float = GraspNoise.yaw_deg
+    """Grasp noise: yaw bound (deg) about the approach axis."""
+    noise_tilt_deg: float = GraspNoise.tilt_deg
+    """Grasp noise: tilt bound (deg) of the approach axis."""
+    shard: int = 0
+    """This process's shard (seeds shard, shard+num_shards, ...)."""
+    num_shards: int = 1
+    """Number of shards the seeds are split into."""
+    chunk_size: int = 10
+    """Pairs per chunk file; an interruption loses at most one chunk of work."""
+    limit: int | None = None
+    """Stop after this many new seeds per task."""
+    quiet: bool = False
+    """No progress bars."""
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = tyro.cli(Args, args=argv)
+    noise = GraspNoise(args.noise_position, args.noise_yaw_deg, args.noise_tilt_deg)
+    seeds = range(args.seed_start, args.seed_start + args.pairs)
+    report = {}
+    for task in args.tasks:
+        st = pairs.generate(task, args.out, seeds, noise=noise, noise_seed=args.noise_seed, shard=args.shard,
+                            num_shards=args.num_shards, chunk_size=args.chunk_size, limit=args.limit,
+                            progress=not args.quiet)
+        stored, skipped = pairs.done_seeds(args.out / task)
+        report[task] = dict(new_pairs=st.pairs, new_skipped=len(st.skipped), seconds=round(st.seconds, 1),
+                            seconds_per_seed=round(st.seconds_per_seed, 3), total_pairs=len(stored),
+                            total_skipped=len(skipped))
+        print(f"{task}: {report[task]}", flush=True)
+    return report
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,104 @@
+"""Train the GCBC correction policy on generated pairs (one process, or DDP under torchrun):
+
+    ms-graspcorrect-train-gcbc --data data/pairs --out runs/gcbc_cpu --preset cpu
+    ms-graspcorrect-train-gcbc --data data/pairs --out runs/gcbc_cpu --preset cpu --resume
+    torchrun --nproc_per_node 8 -m ms_graspcorrect.cli.train_gcbc --data data/pairs --out runs/gcbc --preset paper
+
+Writes <out>/checkpoint.pt (weights, normaliser, config, optimiser, scheduler, step, RNG states),
+<out>/train_log.jsonl and <out>/config.json; with --evaluate also <out>/eval.{json,md} on the
+held-out seeds.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import torch
+import tyro
+
+from ms_graspcorrect.training.config import PRESETS, replace
+
+
+@dataclass
+class Args:
+    data: tuple[Path, ...] = (Path("data/pairs"),)
+    """Pair chunks, task folders or dataset roots."""
+    out: Path = Path("runs/gcbc")
+    """Run folder (checkpoint.pt, train_log.jsonl, config.json)."""
+    preset: Literal["cpu", "paper"] = "cpu"
+    """'paper': appendix A.2's settings; 'cpu': sized for one CPU core (docs/gcbc.md)."""
+    tasks: tuple[str, ...] | None = None
+    """Train on these tasks only (default: every task in the data)."""
+    steps: int | None = None
+    """Override the preset's number of optimiser steps."""
+    batch_size: int | None = None
+    """Override the preset's global batch size."""
+    lam: float | None = None
+    """Override lambda, the weight of the position term of the loss (paper: 0.2)."""
+    lr: float | None = None
+    warmup_steps: int | None = None
+    goal: Literal["real", "composed"] = "real"
+    """Goal images: the clean episode's frame, or the pairs' goal_composed dataset."""
+    goal_files: tuple[Path, ...] = ()
+    """Composed-goal files (training.compose_goals) for goal='composed' when the chunks have none."""
+    action: Literal["relative", "absolute"] | None = None
+    """Override the diffused action parameterisation."""
+    reverse_pairs: bool | None = None
+    """Override: also train on reversed pairs."""
+    seed: int | None = None
+    resume: bool = False
+    """Continue from <out>/checkpoint.pt if it exists (same config; only steps may differ)."""
+    time_limit_min: float | None = None
+    """Stop (with a checkpoint) after this many minutes of training."""
+    threads: int | None = None
+    """torch threads per process."""
+    device: str | None = None
+    """Default: cuda if available, else cpu."""
+    evaluate: bool = True
+    """Evaluate on the held-out seeds after training (rank 0)."""
+    eval_samples: int = 8
+    """Reverse chains averaged per correction at evaluation."""
+    quiet: bool = False
+
+
+def build_config(args: Args):
+    cfg = PRESETS[args.preset]()
+    over = {k: getattr(args, k) for k in ("steps", "batch_size", "lam", "lr", "warmup_steps", "reverse_pairs", "seed")
+            if getattr(args, k) is not None}
+    cfg = replace(cfg, goal=args.goal, **over)
+    if args.action is not None:
+        cfg = replace(cfg, model=replace(cfg.model, action=args.action))
+    return cfg
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = tyro.cli(Args, args=argv)
+    from ms_graspcorrect.training import evaluate as ev
+    from ms_graspcorrect.training.data import PairDataset
+    from ms_graspcorrect.training.trainer import train
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    cfg = build_config(args)
+    data = PairDataset.load(list(args.data), goal=cfg.goal, image_size=cfg.model.image_size,
+                            goal_files=list(args.goal_files) or None, tasks=args.tasks)
+    res = train(cfg, data, args.out, resume=args.resume, device=args.device, progress=not args.quiet,
+                time_limit_s=args.time_limit_min * 60 if args.time_limit_min else None)
+    policy = res.pop("policy")
+    if res["rank"] == 0:
+        if args.evaluate:
+            _, test = data.split(cfg.test_every)
+            if len(test):
+                result = ev.evaluate(policy.cpu(), test, num_samples=args.eval_samples)
+                result["train"] = res
+                table = ev.write(result, args.out, "eval", title=f"{args.out.name} (held-out seeds)")
+                print(table)
+        print(json.dumps(res))
+    return res
+
+
+if __name__ == "__main__":
+    main()

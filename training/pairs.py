@@ -1,0 +1,334 @@
+"""Grasp pairs for the GCBC policy: generation (sharded, resumable) and a checked reader.
+
+The paper's protocol (appendix A.2, "Data Generation Protocol") in ManiSkill: for each seed the
+noisy expert (randomised grasp waypoints, :class:`GraspNoise`) runs to its grasp moment t(g) and
+the observation and executed action (o, a) are recorded; the same scene is reset with the same
+seed and the clean expert runs to its own grasp moment, giving (o*, a*), then closes, giving the
+reference contacts. Everything the goal-image stage needs later (depth, segmentation, camera
+parameters at t(g) and t(g) - W, TCP pose, contacts, segmentation ids) is stored with the pair.
+
+On disk (``docs/gcbc.md`` has the full field list)::
+
+    <out>/<task>/pairs_<first-seed>-<last-seed>.h5    # one chunk of pairs, complete or absent
+    <out>/<task>/pairs_<first-seed>-<last-seed>.json  # its sidecar; written last = "complete"
+
+Both are written to a temporary name and ``os.replace``d. A chunk counts as done only once its
+sidecar exists, so an interrupted run loses at most the chunk it was writing, and a rerun
+regenerates exactly the seeds no sidecar lists (pairs and recorded IK failures alike).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+FORMAT = "ms-graspcorrect-pairs"
+FORMAT_VERSION = 1
+
+#: Per-pair datasets of a chunk (name -> (per-pair shape or None for frame-sized, dtype)).
+#: Frame datasets are (N, H, W[, 3]); the rest have the per-pair shape given.
+FRAME_FIELDS = ("rgb", "depth", "segmentation")
+_CAMERA = {"intrinsic": ((3, 3), np.float32), "extrinsic": ((3, 4), np.float32)}
+_ROBOT = {"tcp_world": ((4, 4), np.float32), "qpos": ((9,), np.float32), "action": ((8,), np.float32),
+          "grasp_step": ((), np.int32)}
+FIELD_DOC = {
+    "task_description": "(N,) utf-8 instruction of the episode",
+    "seed": "env reset seed of the pair (the noisy and the clean episode use the same seed)",
+    "noise_offset": "(N,3) m, the noisy expert's executed-grasp translation in the intended TCP frame",
+    "noise_quat": "(N,4) wxyz, the noisy expert's executed-grasp rotation in the intended TCP frame",
+    "target_segmentation_id": "(N,) int32 segmentation id of the object to grasp",
+    "robot_segmentation_ids": "(K,) int32 segmentation ids of the robot links (same for every pair)",
+    "noisy/*": "the noisy episode at its grasp moment t(g): o and a",
+    "noisy/pre/*": "the noisy episode's hand camera at t(g) - W (W = 10 control steps)",
+    "clean/*": "the clean episode at its grasp moment: o* and a*; clean/contacts = reference contacts",
+    "*/rgb": "(N,H,W,3) uint8 hand-camera colour",
+    "*/depth": "(N,H,W) float32 metres, 0 = no hit",
+    "*/segmentation": "(N,H,W) int32 actor/link ids (env.segmentation_id_map)",
+    "*/intrinsic": "(N,3,3) float32 OpenCV intrinsics",
+    "*/extrinsic": "(N,3,4) float32 OpenCV world->camera",
+    "*/tcp_world": "(N,4,4) float32 TCP pose in the world at t(g)",
+    "*/qpos": "(N,9) float32 joint positions at t(g)",
+    "*/action": "(N,8) float32 [p (m), q wxyz, gripper 1=open], TCP in the robot-base frame",
+    "*/grasp_step": "(N,) int32 t(g) in control steps from the reset",
+    "clean/contacts": "(N,2,3) float32 world positions of the finger pads after the clean expert closed",
+    "goal_composed": "optional (N,H,W,3) uint8 composed goal image per pair, added by the goal stage",
+}
+
+
+class PairFileError(ValueError):
+    """A pair file (or its sidecar) is missing, truncated, corrupt or lacks a field."""
+
+
+# ---------------------------------------------------------------------------------------- seeds
+def shard_seeds(seeds: Iterable[int], shard: int = 0, num_shards: int = 1) -> list[int]:
+    """The seeds shard ``shard`` of ``num_shards`` generates: every ``num_shards``-th by position."""
+    if num_shards < 1 or not 0 <= shard < num_shards:
+        raise ValueError(f"need 0 <= shard < num_shards; got shard={shard}, num_shards={num_shards}")
+    seeds = list(seeds)
+    return seeds[shard::num_shards]
+
+
+def chunk_paths(task_dir: Path) -> list[Path]:
+    """Completed chunks of a task folder (those with a sidecar), sorted by name."""
+    return sorted(p.with_suffix(".h5") for p in Path(task_dir).glob("pairs_*.json"))
+
+
+def done_seeds(task_dir: Path) -> tuple[set[int], set[int]]:
+    """(seeds stored as pairs, seeds recorded as skipped) over the task folder's complete chunks."""
+    stored, skipped = set(), set()
+    for h5 in chunk_paths(task_dir):
+        side = read_sidecar(h5)
+        stored.update(side["seeds"])
+        skipped.update(int(s["seed"]) for s in side["skipped"])
+    return stored, skipped
+
+
+def read_sidecar(h5_path: Path) -> dict:
+    path = Path(h5_path).with_suffix(".json")
+    try:
+        side = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise PairFileError(f"{path}: sidecar missing; the chunk {Path(h5_path).name} is incomplete") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise PairFileError(f"{path}: sidecar is not valid JSON ({e})") from None
+    if not isinstance(side, dict) or side.get("format") != FORMAT or "seeds" not in side:
+        raise PairFileError(f"{path}: not a {FORMAT} sidecar")
+    return side
+
+
+# ---------------------------------------------------------------------------------------- generation
+@dataclass
+class Pair:
+    """One generated pair as numpy arrays, keyed like the HDF5 datasets (``noisy/rgb`` ...)."""
+
+    seed: int
+    arrays: dict[str, np.ndarray]
+    description: str = ""
+
+
+@dataclass
+class GenerationStats:
+    pairs: int = 0
+    skipped: list[dict] = field(default_factory=list)
+    seconds: float = 0.0
+    chunks: int = 0
+
+    @property
+    def seconds_per_seed(self) -> float:
+        n = self.pairs + len(self.skipped)
+        return self.seconds / n if n else float("nan")
+
+
+def generate_pair(env, noisy_expert, clean_expert, seed: int) -> Pair | dict:
+    """The pair of ``seed``, or ``{"seed", "reason"}`` when an expert's IK failed."""
+    from ms_graspcorrect.grasp_moment import close_and_read_pads, run_to_grasp
+
+    noisy = run_to_grasp(env, noisy_expert, seed, pre_frame=True)
+    if noisy_expert.ik_failed.any():
+        return {"seed": seed, "reason": "noisy expert IK failed"}
+    arrays = {"noise_offset": noisy_expert.noise_offset[0].astype(np.float32),
+              "noise_quat": noisy_expert.noise_quat[0].astype(np.float32)}
+    clean = run_to_grasp(env, clean_expert, seed, pre_frame=False)
+    if clean_expert.ik_failed.any():
+        return {"seed": seed, "reason": "clean expert IK failed"}
+    contacts = close_and_read_pads(env, clean_expert)
+    for prefix, gm in (("noisy", noisy), ("clean", clean)):
+        _put_frame(arrays, prefix, gm.frame)
+        arrays[f"{prefix}/tcp_world"] = gm.tcp_world.astype(np.float32)
+        arrays[f"{prefix}/qpos"] = gm.qpos.astype(np.float32)
+        arrays[f"{prefix}/action"] = gm.action.astype(np.float32)
+        arrays[f"{prefix}/grasp_step"] = np.int32(gm.grasp_step)
+    _put_frame(arrays, "noisy/pre", noisy.pre_frame)
+    arrays["clean/contacts"] = contacts.astype(np.float32)
+    arrays["target_segmentation_id"] = np.int32(env.unwrapped.target_segmentation_id[0])
+    return Pair(seed, arrays, env.unwrapped.task_description[0])
+
+
+def _put_frame(arrays: dict, prefix: str, frame) -> None:
+    for name in (*FRAME_FIELDS, *_CAMERA):
+        arrays[f"{prefix}/{name}"] = getattr(frame, name)[0]
+
+
+def generate(task: str, out: Path, seeds: Sequence[int], noise=None, noise_seed: int = 0, shard: int = 0,
+             num_shards: int = 1, chunk_size: int = 10, limit: int | None = None,
+             progress: bool = True, env=None) -> GenerationStats:
+    """Generate the pairs of ``task`` for this shard's part of ``seeds`` into ``out/<task>/``.
+
+    Seeds already in a complete chunk of the folder (whichever shard wrote it) are skipped, so a
+    rerun resumes and several processes with the same ``seeds`` and ``num_shards`` and different
+    ``shard`` fill one folder without overlap. ``limit`` stops after that many new seeds (for
+    tests of interruption). ``env``: an env of ``task`` to reuse (made with
+    :func:`ms_graspcorrect.envs.make_env`; it is left open), else one is made and closed. Returns
+    what this call did.
+    """
+    from tqdm import tqdm
+
+    from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
+    from ms_graspcorrect.envs import make_env
+    from ms_graspcorrect.grasp_moment import robot_segmentation_ids
+
+    noise = GraspNoise() if noise is None else noise
+    task_dir = Path(out) / task
+    task_dir.mkdir(parents=True, exist_ok=True)
+    stored, skipped = done_seeds(task_dir)
+    _check_run_matches(task_dir, noise, noise_seed)
+    todo = [s for s in shard_seeds(seeds, shard, num_shards) if s not in stored and s not in skipped]
+    if limit is not None:
+        todo = todo[:limit]
+    stats = GenerationStats()
+    if not todo:
+        return stats
+    own_env = env is None
+    env = make_env(task) if own_env else env
+    noisy_expert = ScriptedExpert(env, noise=noise, noise_seed=noise_seed)
+    clean_expert = ScriptedExpert(env)
+    robot_ids = robot_segmentation_ids(env)
+    bar = tqdm(total=len(todo), desc=f"{task} shard {shard}/{num_shards}", disable=not progress)
+    start = time.perf_counter()
+    try:
+        for k in range(0, len(todo), chunk_size):
+            block = todo[k:k + chunk_size]
+            pairs, skips = [], []
+            t0 = time.perf_counter()
+            for seed in block:
+                res = generate_pair(env, noisy_expert, clean_expert, int(seed))
+                (pairs if isinstance(res, Pair) else skips).append(res)
+                bar.update(1)
+            write_chunk(task_dir, task, block, pairs, skips, robot_ids, noise, noise_seed,
+                        seconds=time.perf_counter() - t0)
+            stats.pairs += len(pairs)
+            stats.skipped += skips
+            stats.chunks += 1
+    finally:
+        bar.close()
+        if own_env:
+            env.close()
+    stats.seconds = time.perf_counter() - start
+    return stats
+
+
+def _check_run_matches(task_dir: Path, noise, noise_seed: int) -> None:
+    """Refuse to mix pairs of a different noise or noise seed into one folder."""
+    for h5 in chunk_paths(task_dir)[:1]:
+        side = read_sidecar(h5)
+        if side["noise"] != asdict(noise) or side["noise_seed"] != noise_seed:
+            raise ValueError(f"{task_dir} holds pairs made with noise={side['noise']}, noise_seed="
+                             f"{side['noise_seed']}; this run asks noise={asdict(noise)}, noise_seed={noise_seed}. "
+                             f"Use another --out folder.")
+
+
+def _versions() -> dict:
+    import mani_skill
+    import sapien
+
+    import ms_graspcorrect
+    return {"ms_graspcorrect": ms_graspcorrect.__version__, "mani_skill": mani_skill.__version__,
+            "sapien": sapien.__version__, "h5py": h5py.__version__, "numpy": np.__version__,
+            "python": platform.python_version()}
+
+
+def write_chunk(task_dir: Path, task: str, block: Sequence[int], pairs: list[Pair], skips: list[dict],
+                robot_ids: np.ndarray, noise, noise_seed: int, seconds: float = 0.0) -> Path:
+    """Write one chunk (HDF5, then its sidecar), each atomically. Returns the HDF5 path."""
+    name = f"pairs_{block[0]:06d}-{block[-1]:06d}"
+    h5_path = task_dir / f"{name}.h5"
+    tmp = task_dir / f".{name}.h5.tmp"
+    with h5py.File(tmp, "w") as f:
+        f.attrs.update(format=FORMAT, format_version=FORMAT_VERSION, task=task, noise_seed=noise_seed,
+                       noise=json.dumps(asdict(noise)))
+        f["seed"] = np.asarray([p.seed for p in pairs], dtype=np.int64)
+        f.create_dataset("task_description", data=[p.description for p in pairs], dtype=h5py.string_dtype())
+        f["robot_segmentation_ids"] = np.asarray(robot_ids, dtype=np.int32)
+        if pairs:
+            for key in pairs[0].arrays:
+                data = np.stack([p.arrays[key] for p in pairs])
+                big = data.ndim >= 3 and data.shape[1] > 8
+                f.create_dataset(key, data=data, compression="gzip" if big else None,
+                                 compression_opts=1 if big else None, chunks=(1, *data.shape[1:]) if big else None)
+    os.replace(tmp, h5_path)
+    shapes = {}
+    if pairs:
+        shapes = {k: list(np.shape(v)) for k, v in pairs[0].arrays.items()}
+    side = dict(format=FORMAT, format_version=FORMAT_VERSION, task=task,
+                task_descriptions=[p.description for p in pairs], file=h5_path.name, seeds=[p.seed for p in pairs], block=[int(s) for s in block], skipped=skips,
+                noise=asdict(noise), noise_seed=noise_seed, robot_segmentation_ids=np.asarray(robot_ids).tolist(),
+                per_pair_shapes=shapes, fields=FIELD_DOC, versions=_versions(), seconds=round(seconds, 3),
+                created=time.strftime("%Y-%m-%dT%H:%M:%S"))
+    side_tmp = task_dir / f".{name}.json.tmp"
+    side_tmp.write_text(json.dumps(side, indent=1))
+    os.replace(side_tmp, h5_path.with_suffix(".json"))
+    return h5_path
+
+
+# ---------------------------------------------------------------------------------------- reading
+REQUIRED = ["seed", "noisy/rgb", "noisy/action", "clean/rgb", "clean/action"]
+#: Everything a complete chunk with at least one pair holds (the goal stage needs all of it).
+ALL_FIELDS = (["seed", "task_description", "noise_offset", "noise_quat", "target_segmentation_id", "robot_segmentation_ids",
+               "clean/contacts"]
+              + [f"{p}/{n}" for p in ("noisy", "noisy/pre", "clean") for n in (*FRAME_FIELDS, *_CAMERA)]
+              + [f"{p}/{n}" for p in ("noisy", "clean") for n in _ROBOT])
+
+
+def read_chunk(path: Path, fields: Sequence[str] | None = None, check_all: bool = True) -> dict:
+    """The arrays of one chunk as ``{dataset name: array}`` plus ``"attrs"``.
+
+    Raises :class:`PairFileError` naming the file when it is missing, not HDF5, truncated, of
+    another format, or lacks a field (``fields``, or all of :data:`ALL_FIELDS`).
+    """
+    path = Path(path)
+    if not path.exists():
+        raise PairFileError(f"{path}: pair file not found")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as e:
+        raise PairFileError(f"{path}: not a readable HDF5 pair file (corrupt or truncated?): {e}") from None
+    try:
+        with f:
+            if f.attrs.get("format") != FORMAT:
+                raise PairFileError(f"{path}: not a {FORMAT} file (format attribute {f.attrs.get('format')!r})")
+            if int(f.attrs.get("format_version", -1)) > FORMAT_VERSION:
+                raise PairFileError(f"{path}: format version {f.attrs['format_version']} is newer than this "
+                                    f"reader ({FORMAT_VERSION})")
+            n = len(f["seed"]) if "seed" in f else None
+            want = list(fields) if fields is not None else (ALL_FIELDS if check_all else REQUIRED)
+            if n == 0:
+                want = ["seed"]
+            missing = [k for k in want if k not in f]
+            if missing:
+                raise PairFileError(f"{path}: missing field(s) {missing}")
+            out = {"attrs": dict(f.attrs)}
+            for k in want:
+                out[k] = f[k][()]
+                if k != "robot_segmentation_ids" and len(out[k]) != n:
+                    raise PairFileError(f"{path}: field {k} has {len(out[k])} rows, seed has {n}")
+            if "goal_composed" in f and (fields is None or "goal_composed" in fields):
+                out["goal_composed"] = f["goal_composed"][()]
+            return out
+    except PairFileError:
+        raise
+    except (OSError, KeyError, ValueError, RuntimeError) as e:
+        raise PairFileError(f"{path}: corrupt or truncated pair file: {type(e).__name__}: {e}") from None
+
+
+def find_chunks(paths: Iterable[Path | str]) -> list[Path]:
+    """Chunk files from a mix of files, task folders and dataset roots (``<out>/<task>/``)."""
+    found = []
+    for p in map(Path, paths):
+        if p.is_file() or p.suffix == ".h5":
+            found.append(p)
+        elif p.is_dir():
+            direct = chunk_paths(p)
+            found += direct if direct else [c for d in sorted(p.iterdir()) if d.is_dir() for c in chunk_paths(d)]
+        else:
+            raise PairFileError(f"{p}: no such pair file or folder")
+    if not found:
+        raise PairFileError(f"no pair chunks under {[str(p) for p in paths]}")
+    return found

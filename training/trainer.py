@@ -1,0 +1,244 @@
+"""Training the GCBC policy: one process or DDP (``torchrun``), exact resume from checkpoints.
+
+Determinism: the batch of step k comes from :class:`torch.utils.data.DistributedSampler`'s
+permutation of its epoch, and the augmentation and diffusion noise of step k from a generator
+seeded with (seed, rank, k). So a run's state after step k is a function of the checkpoint at
+any earlier step, and a resumed run continues exactly (on the deterministic CPU path).
+
+Checkpoints (``<out>/checkpoint.pt``, written to a temporary name and ``os.replace``d by rank
+0) hold the weights (with the fitted :class:`ActionNormalizer` inside), the config, the
+optimiser and scheduler states, the step, the torch / numpy / python RNG states and the seeds of
+the training pairs. ``batch_size`` is global: each of the W ranks takes batch_size / W.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch.utils.data import DistributedSampler
+
+from ms_graspcorrect.jsonl import append_row, read_results
+
+from .augment import augment
+from .config import TrainConfig, from_dict, to_dict
+from .data import PairDataset
+from .model import GCBCModel
+
+CHECKPOINT_FORMAT = "ms-graspcorrect-gcbc"
+CHECKPOINT_VERSION = 1
+
+
+# ------------------------------------------------------------------------------ checkpoints
+def save_checkpoint(path: Path, policy: GCBCModel, optimizer=None, scheduler=None, step: int = 0,
+                    extra: dict | None = None) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    state = dict(format=CHECKPOINT_FORMAT, version=CHECKPOINT_VERSION, config=to_dict(policy.config),
+                 model=policy.state_dict(), step=step,
+                 optimizer=optimizer.state_dict() if optimizer is not None else None,
+                 scheduler=scheduler.state_dict() if scheduler is not None else None,
+                 rng=dict(torch=torch.get_rng_state(), numpy=np.random.get_state(), python=random.getstate()),
+                 extra=extra or {})
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def read_checkpoint(path: Path) -> dict:
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: checkpoint not found")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as e:  # noqa: BLE001 - torch raises many types for a damaged file
+        raise ValueError(f"{path}: not a readable checkpoint (corrupt or truncated?): {type(e).__name__}: {e}") from None
+    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path}: not a {CHECKPOINT_FORMAT} checkpoint")
+    return state
+
+
+def load_policy(path: Path, device: str = "cpu") -> GCBCModel:
+    """The policy of a checkpoint, with its normaliser and config, in eval mode."""
+    state = read_checkpoint(path)
+    policy = GCBCModel(from_dict(state["config"]))
+    policy.load_state_dict(state["model"])
+    return policy.to(device).eval()
+
+
+# ------------------------------------------------------------------------------ distributed
+@dataclass
+class Dist:
+    rank: int = 0
+    world: int = 1
+    local_rank: int = 0
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+
+def init_distributed(device: str) -> Dist:
+    """Join the process group when launched by torchrun (``WORLD_SIZE`` > 1): gloo on CPU, nccl on
+    CUDA."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world == 1:
+        return Dist()
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if device.startswith("cuda") else "gloo")
+    return Dist(dist.get_rank(), dist.get_world_size(), int(os.environ.get("LOCAL_RANK", "0")))
+
+
+class BatchStream:
+    """Per-rank batches of a fixed size from the DistributedSampler's epochs, addressable by step."""
+
+    def __init__(self, n: int, batch: int, d: Dist, seed: int):
+        self.sampler = DistributedSampler(range(n), num_replicas=d.world, rank=d.rank, shuffle=True, seed=seed)
+        self.batch = batch
+        self.per_epoch = len(self.sampler)
+        self._epoch, self._list = None, None
+
+    def _epoch_list(self, e: int) -> list[int]:
+        if self._epoch != e:
+            self.sampler.set_epoch(e)
+            self._epoch, self._list = e, list(self.sampler)
+        return self._list
+
+    def __call__(self, step: int) -> torch.Tensor:
+        start, out = step * self.batch, []
+        while len(out) < self.batch:
+            e, off = divmod(start + len(out), self.per_epoch)
+            lst = self._epoch_list(e)
+            out += lst[off:off + self.batch - len(out)]
+        return torch.tensor(out, dtype=torch.long)
+
+
+def step_generator(seed: int, rank: int, step: int) -> torch.Generator:
+    return torch.Generator().manual_seed((seed * 1_000_003 + rank * 7_919 + step) % (2**63))
+
+
+# ------------------------------------------------------------------------------ training
+def train(config: TrainConfig, data: PairDataset | list, out: Path, resume: bool = False,
+          stop_at: int | None = None, time_limit_s: float | None = None, device: str | None = None,
+          progress: bool = True, threads: int | None = None) -> dict:
+    """Train on the training split of ``data`` (a :class:`PairDataset` or pair paths) into ``out``.
+
+    ``resume``: continue from ``out/checkpoint.pt`` when it exists. ``stop_at``: stop (with a
+    checkpoint) after that step, as an interruption would. ``time_limit_s``: stop (with a
+    checkpoint) once training has run that long. Returns a summary (step, seconds, samples/s).
+    """
+    from tqdm import tqdm
+
+    device = device or ("cuda" if torch.cuda.is_available() else "cpu")
+    if threads:
+        torch.set_num_threads(threads)
+    d = init_distributed(device)
+    if device.startswith("cuda"):
+        device = f"cuda:{d.local_rank}"
+    out = Path(out)
+    ckpt_path = out / "checkpoint.pt"
+    if not isinstance(data, PairDataset):
+        data = PairDataset.load(data, goal=config.goal, image_size=config.model.image_size)
+    if data.current_img.shape[-1] != config.model.image_size:
+        raise ValueError(f"dataset images are {data.current_img.shape[-1]} px; the config wants "
+                         f"{config.model.image_size} (load with image_size={config.model.image_size})")
+    if config.goal != data.goal:
+        raise ValueError(f"config.goal={config.goal!r} but the dataset was loaded with goal={data.goal!r}")
+    train_set, _ = data.split(config.test_every)
+    if len(train_set) == 0:
+        raise ValueError("no training pairs (every seed fell in the test split)")
+    if config.reverse_pairs:
+        train_set = train_set.with_reversed()
+    if config.batch_size % d.world:
+        raise ValueError(f"batch_size {config.batch_size} is not divisible by the world size {d.world}")
+
+    torch.manual_seed(config.seed)
+    policy = GCBCModel(config)
+    policy.normalizer.fit(train_set.current_action, train_set.goal_action)
+    policy.to(device)
+    optimizer = torch.optim.Adam(policy.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    warm = max(1, config.warmup_steps)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda k: min(1.0, (k + 1) / warm))
+    start = 0
+    if resume and ckpt_path.exists():
+        state = read_checkpoint(ckpt_path)
+        saved = from_dict(state["config"])
+        if to_dict(saved) | {"steps": 0} != to_dict(config) | {"steps": 0}:
+            raise ValueError(f"{ckpt_path} was trained with another config; resume with the same one "
+                             f"(only steps may differ).\n saved: {to_dict(saved)}\n asked: {to_dict(config)}")
+        policy.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        scheduler.load_state_dict(state["scheduler"])
+        start = int(state["step"])
+        torch.set_rng_state(state["rng"]["torch"])
+        np.random.set_state(state["rng"]["numpy"])
+        random.setstate(state["rng"]["python"])
+    model = policy
+    if d.world > 1:
+        model = torch.nn.parallel.DistributedDataParallel(policy, device_ids=[d.local_rank] if "cuda" in device else None)
+
+    log_path = out / "train_log.jsonl"
+    if d.main:
+        out.mkdir(parents=True, exist_ok=True)
+        rows = [r for r in read_results(log_path) if r.get("step", 0) <= start]
+        log_path.write_text("".join(json.dumps(r) + "\n" for r in rows))
+        (out / "config.json").write_text(json.dumps(to_dict(config), indent=1))
+    extra = dict(train_seeds={t: sorted(set(int(s) for s in train_set.seeds[train_set.tasks == t]))
+                              for t in sorted(set(train_set.tasks))},
+                 files=data.files, world_size=d.world)
+    stream = BatchStream(len(train_set), config.batch_size // d.world, d, config.seed)
+    total = config.steps if stop_at is None else min(config.steps, stop_at)
+    policy.train()
+    t0, last_t, last_step, step = time.perf_counter(), time.perf_counter(), start, start
+    bar = tqdm(total=config.steps, initial=start, desc="train", disable=not (progress and d.main))
+    stopped = "steps"
+    with log_path.open("a") if d.main else open(os.devnull, "w") as log:
+        while step < total:
+            idx = stream(step)
+            g = step_generator(config.seed, d.rank, step)
+            cur = train_set.current_img[idx].float().div_(255)
+            goal = train_set.goal_img[idx].float().div_(255)
+            cur, goal = augment(cur, goal, config.augment, g)
+            loss, info = model(cur.to(device), goal.to(device), train_set.current_action[idx].to(device),
+                               train_set.goal_action[idx].to(device), generator=g)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            if config.grad_clip > 0:
+                torch.nn.utils.clip_grad_norm_(policy.parameters(), config.grad_clip)
+            optimizer.step()
+            scheduler.step()
+            step += 1
+            bar.update(1)
+            if d.main and (step % config.log_every == 0 or step == total):
+                now = time.perf_counter()
+                sps = (step - last_step) * config.batch_size / max(now - last_t, 1e-9)
+                append_row(log, dict(step=step, loss=round(float(loss.detach()), 5), **{k: round(v, 5) for k, v in info.items()},
+                                     lr=scheduler.get_last_lr()[0], samples_per_s=round(sps, 1),
+                                     seconds=round(now - t0, 1)))
+                bar.set_postfix(loss=f"{float(loss.detach()):.3f}", sps=f"{sps:.0f}")
+                last_t, last_step = now, step
+            over_time = time_limit_s is not None and time.perf_counter() - t0 > time_limit_s
+            if over_time:
+                stopped = "time_limit"
+            if d.world > 1 and time_limit_s is not None:
+                flag = torch.tensor([float(over_time)])
+                dist.all_reduce(flag, op=dist.ReduceOp.MAX)
+                over_time = bool(flag.item())
+            if d.main and (step % config.checkpoint_every == 0 or step == total or over_time):
+                save_checkpoint(ckpt_path, policy, optimizer, scheduler, step, extra)
+            if over_time:
+                break
+    bar.close()
+    seconds = time.perf_counter() - t0
+    if d.world > 1:
+        dist.barrier()
+    return dict(step=step, start_step=start, seconds=round(seconds, 2), stopped=stopped, train_pairs=len(train_set),
+                samples_per_s=round((step - start) * config.batch_size / max(seconds, 1e-9), 1),
+                checkpoint=str(ckpt_path), rank=d.rank, world=d.world, policy=policy.eval())
