@@ -125,6 +125,7 @@ class CorrectionRecord:
     goal_ok: bool | None = None
     goal_reason: str = ""
     executed_steps: int = 0
+    pre_frame_steps: int = 0  # how many steps before t(g) the pre-grasp frame is (W, or fewer early on)
     images: dict = field(default_factory=dict, repr=False)  # name -> RGB array (not serialised)
 
     def to_json(self) -> dict:
@@ -311,6 +312,7 @@ class GraspCorrect(gym.Wrapper):
         robot_ids = robot_segmentation_ids(self.env)
         # Frames: o_t(g)-W from the oldest snapshot in the ring, then o_t(g); the state is put back.
         now = self._states[-1]
+        rec.pre_frame_steps = len(self._states) - 1
         u.set_state_dict(self._states[0])
         pre = capture(self.env, [HAND_CAMERA])[HAND_CAMERA][b]
         tcp_pre = u.agent.tcp.pose.to_transformation_matrix()[b].cpu().numpy()
