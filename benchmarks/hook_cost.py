@@ -2,8 +2,11 @@
 
     .venv/bin/python benchmarks/hook_cost.py [--seeds 3]
 
-1. Overhead per env step when the hook does not fire: the expert's approach (every step before its
-   grasp moment) stepped through the bare env and through the hook, same seeds, state obs.
+1. Overhead per env step when the hook does not fire, two ways: the bookkeeping it adds (snapshot,
+   trigger) timed next to an env step in the same moment, which other load on the machine does not
+   skew; and the expert's approach (every step before its
+   grasp moment) stepped through the bare env and through the hook, same seeds, state obs, with
+   full-state snapshots (the default) and with joint-only snapshots (``snapshot="robot"``).
 2. Local compute per correction, by stage (frames = rendering o_t(g)-W from a state snapshot and
    o_t(g); detection with the offline selector; goal image; action; IK plan), from the hook's own
    records. The offline selector makes no VLM call; with a VLM the detection makes 9 calls
@@ -36,6 +39,30 @@ def approach_ms(env, stepper, seed: int) -> float:
     return (time.perf_counter() - t0) / n * 1000
 
 
+def bookkeeping_ms(task: str, n: int = 300) -> dict[str, float]:
+    """Per-step costs of what the hook adds when it does not fire, next to one env step."""
+    import torch
+
+    from ms_graspcorrect.correction import GraspTrigger
+
+    env = make_env(task)
+    env.reset(seed=0)
+    u = env.unwrapped
+    hold = torch.cat([u.agent.robot.get_qpos()[:, :7], torch.ones(1, 1)], -1)
+    trigger = GraspTrigger()
+
+    def per_call(f):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            f()
+        return (time.perf_counter() - t0) / n * 1000
+
+    out = dict(step=per_call(lambda: env.step(hold)), full=per_call(u.get_state_dict),
+               robot=per_call(lambda: u.agent.robot.get_qpos().clone()), trigger=per_call(lambda: trigger(env, hold)))
+    env.close()
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, default=3)
@@ -45,8 +72,11 @@ def main() -> None:
         env = make_env(task, max_episode_steps=400)
         hook = GraspCorrect(env, CorrectionConfig(compose_goal=True))
         hook.reset(seed=0)  # the one-off shader compile happens here, outside the timing
+        light = GraspCorrect(env, CorrectionConfig(snapshot="robot"))
+        light.reset(seed=0)
         bare = [approach_ms(env, env, s) for s in range(args.seeds)]
         hooked = [approach_ms(env, hook, s) for s in range(args.seeds)]
+        hooked_light = [approach_ms(env, light, s) for s in range(args.seeds)]
         stages = {k: [] for k in STAGES}
         for s in range(args.seeds):
             expert = ScriptedExpert(env, noise=GraspNoise())
@@ -61,13 +91,21 @@ def main() -> None:
                         for k in STAGES:
                             stages[k].append(r["seconds"].get(k, np.nan))
         env.close()
-        b, h = np.median(bare), np.median(hooked)
-        rows.append((task, b, h, 100 * (h - b) / b, *(1000 * np.nanmedian(stages[k]) if stages[k] else np.nan for k in STAGES)))
+        b, h, hl = np.median(bare), np.median(hooked), np.median(hooked_light)
+        rows.append((task, b, h, 100 * (h - b) / b, hl, 100 * (hl - b) / b, *(1000 * np.nanmedian(stages[k]) if stages[k] else np.nan for k in STAGES)))
         print(f"done {task}", flush=True)
-    print("\n| task | ms/step bare | ms/step hooked, not firing | overhead | " + " | ".join(f"{k} ms" for k in STAGES) + " |")
-    print("|---|---|---|---|" + "---|" * len(STAGES))
-    for task, b, h, o, *st in rows:
-        print(f"| {task} | {b:.2f} | {h:.2f} | {o:+.1f}% | " + " | ".join(f"{x:.0f}" for x in st) + " |")
+    print("\n| task | env step ms | full snapshot ms | joint snapshot ms | trigger, jaws commanded open, ms | "
+          "overhead, full | overhead, joints |")
+    print("|---|---|---|---|---|---|---|")
+    for task in TASK_IDS:
+        m = bookkeeping_ms(task)
+        print(f"| {task} | {m['step']:.2f} | {m['full']:.3f} | {m['robot']:.4f} | {m['trigger']:.4f} | "
+              f"{100 * (m['full'] + m['trigger']) / m['step']:.1f}% | {100 * (m['robot'] + m['trigger']) / m['step']:.1f}% |")
+    print("\n| task | ms/step bare | hooked, not firing (snapshot=full) | overhead | hooked (snapshot=robot) | overhead | "
+          + " | ".join(f"{k} ms" for k in STAGES) + " |")
+    print("|---|---|---|---|---|---|" + "---|" * len(STAGES))
+    for task, b, h, o, hl, ol, *st in rows:
+        print(f"| {task} | {b:.2f} | {h:.2f} | {o:+.1f}% | {hl:.2f} | {ol:+.1f}% | " + " | ".join(f"{x:.0f}" for x in st) + " |")
 
 
 if __name__ == "__main__":

@@ -4,8 +4,9 @@ Each step the wrapper looks at the policy's action. The grasp moment t(g) is the
 policy commands the jaws to close while they are open and the TCP is near a movable object
 (:class:`GraspTrigger`); the policy is not asked. Then, for that env:
 
-1. **frames**: o_t(g) is rendered now; o_t(g)-W is rendered from a ring of simulator-state
-   snapshots (cheap: no rendering until a grasp), then the state is put back;
+1. **frames**: o_t(g) is rendered now; o_t(g)-W is rendered from a ring of snapshots (the whole
+   simulator state, or only the arm's joints: no rendering until a grasp), then the state is put
+   back;
 2. **detection** (:class:`~ms_graspcorrect.detection.GraspDetector`) on o_t(g)-W;
 3. **goal image** (:class:`~ms_graspcorrect.goal.GoalComposer`) from both frames and the contacts;
 4. **action**: the corrected TCP pose from a route (``geometric`` from the 3D contacts, ``gcbc``
@@ -71,6 +72,11 @@ class CorrectionConfig:
         back_off: how far (m) the open hand rises along the approach axis before re-approaching.
         descend_steps, settle_steps, close_steps: control steps of the final descent, of holding
             still before closing, and of closing.
+        snapshot: what the ring keeps each step for the pre-grasp frame. ``full`` (default; what
+            docs/results.md measured): the whole simulator state (``get_state_dict``, ~0.7 ms a
+            step), exact even if the approach moved an object. ``robot``: the joint positions only
+            (~5 us a step); o_t(g)-W is then rendered with the arm where it was and the objects
+            where they are at t(g).
         compose_goal: compose the goal image even when the route does not need it (for the record).
         max_corrections: per env and episode.
         log_dir: write corrections.jsonl and the stage images here.
@@ -90,6 +96,7 @@ class CorrectionConfig:
     descend_steps: int = 10
     settle_steps: int = 3
     close_steps: int = 8
+    snapshot: str = "full"
     compose_goal: bool = True
     max_corrections: int = 1
     log_dir: str | None = None
@@ -98,6 +105,8 @@ class CorrectionConfig:
     def __post_init__(self):
         if self.window < 1:
             raise ValueError(f"window must be >= 1; got {self.window}")
+        if self.snapshot not in ("robot", "full"):
+            raise ValueError(f"snapshot must be 'robot' or 'full'; got {self.snapshot!r}")
         if self.max_shift <= 0 or self.max_turn_deg <= 0 or self.stage_budget_s <= 0:
             raise ValueError("max_shift, max_turn_deg and stage_budget_s must be > 0")
 
@@ -141,6 +150,8 @@ class GraspTrigger:
     def __call__(self, env, action: torch.Tensor) -> torch.Tensor:
         u = env.unwrapped
         closing = action[:, -1] < self.close_below
+        if not closing.any():  # the common case, decided without touching the simulator
+            return closing
         fingers = u.agent.robot.get_qpos()[:, -2:]
         is_open = (fingers > self.open_above).all(-1).to(closing.device)
         near = nearest_movable(u)[1] < self.near
@@ -241,7 +252,8 @@ class GraspCorrect(gym.Wrapper):
     def step(self, action):
         u = self.env.unwrapped
         a = torch.as_tensor(action, dtype=torch.float32).reshape(u.num_envs, -1).clone()
-        self._states.append(u.get_state_dict())
+        robot = u.agent.robot
+        self._states.append(robot.get_qpos().clone() if self.config.snapshot == "robot" else u.get_state_dict())
         opening = a[:, -1] >= self.config.close_below
         self._last_open = torch.where(opening.cpu(), a[:, -1].cpu(), self._last_open)
         events = []
@@ -313,10 +325,11 @@ class GraspCorrect(gym.Wrapper):
         # Frames: o_t(g)-W from the oldest snapshot in the ring, then o_t(g); the state is put back.
         now = self._states[-1]
         rec.pre_frame_steps = len(self._states) - 1
-        u.set_state_dict(self._states[0])
+        restore = u.agent.robot.set_qpos if c.snapshot == "robot" else u.set_state_dict
+        restore(self._states[0])
         pre = capture(self.env, [HAND_CAMERA])[HAND_CAMERA][b]
         tcp_pre = u.agent.tcp.pose.to_transformation_matrix()[b].cpu().numpy()
-        u.set_state_dict(now)
+        restore(now)
         frame = capture(self.env, [HAND_CAMERA])[HAND_CAMERA][b]
         rec.images.update(pre_grasp=pre.rgb[0], grasp=frame.rgb[0])
         tcp = u.agent.tcp.pose.to_transformation_matrix()[b].cpu().numpy().astype(np.float64)

@@ -152,9 +152,10 @@ def test_unsupported_control_mode_and_missing_camera_are_named():
 
 
 def test_trigger_waits_for_the_grasp(state_env):
-    """No correction fires while the jaws are open and approaching, and none after they closed."""
+    """No correction fires while the jaws are open and approaching, and none after they closed
+    (with the joint-only snapshots)."""
     env = state_env("StackBlocks-v1")
-    hooked = GraspCorrect(env, CorrectionConfig(route="oracle", compose_goal=False))
+    hooked = GraspCorrect(env, CorrectionConfig(route="oracle", compose_goal=False, snapshot="robot"))
     expert = ScriptedExpert(env, noise=GraspNoise())
     hooked.reset(seed=5)
     expert.reset(5)
@@ -163,4 +164,6 @@ def test_trigger_waits_for_the_grasp(state_env):
         _, _, _, _, info = hooked.step(expert.act())
         steps += [(t, r["outcome"]) for r in info.get("graspcorrect", [])]
     assert steps[0] == (expert.grasp_step, "pending") and len(steps) == 2
+    assert steps[1][1] == "corrected"  # the joint-only snapshot path rendered its pre-grasp frame
+    assert hooked.records[-1].pre_frame_steps == 10 and hooked.records[-1].images["pre_grasp"].shape == (128, 128, 3)
 
