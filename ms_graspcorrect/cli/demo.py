@@ -59,7 +59,8 @@ def _episode(env, hook, seed: int):
     return bool(info["success"][0]), record, after, scene[0].cpu().numpy()
 
 
-def main(argv: list[str] | None = None) -> dict:
+def run(argv: list[str] | None = None) -> dict:
+    """The command with its result returned (for scripts and tests); ``main`` is the console entry."""
     args = tyro.cli(Args, args=argv)
     args.out.mkdir(parents=True, exist_ok=True)
     env = make_env(args.task, render=True, max_episode_steps=400)
@@ -101,6 +102,10 @@ def main(argv: list[str] | None = None) -> dict:
     print(table)
     print(f"wrote {args.out / 'before_after.png'}, {args.out / 'trace.json'}, {args.out / 'correction.rrd'}")
     return dict(without=ok_without, with_=ok_with, record=record)
+
+
+def main(argv: list[str] | None = None) -> None:
+    run(argv)  # console scripts exit with what main returns: nothing means status 0
 
 
 if __name__ == "__main__":

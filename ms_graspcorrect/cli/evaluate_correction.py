@@ -50,7 +50,8 @@ class Args:
     quiet: bool = False
 
 
-def main(argv: list[str] | None = None) -> str:
+def run(argv: list[str] | None = None) -> str:
+    """The command with its result returned (for scripts and tests); ``main`` is the console entry."""
     args = tyro.cli(Args, args=argv)
     if args.summarize_only:
         from ms_graspcorrect.jsonl import read_results
@@ -69,6 +70,10 @@ def main(argv: list[str] | None = None) -> str:
     table = correction_eval.write_summary(rows, args.out, args.conditions)
     print(table)
     return table
+
+
+def main(argv: list[str] | None = None) -> None:
+    run(argv)  # console scripts exit with what main returns: nothing means status 0
 
 
 if __name__ == "__main__":

@@ -27,13 +27,18 @@ class Args:
     """No progress bars."""
 
 
-def main(argv: list[str] | None = None) -> str:
+def run(argv: list[str] | None = None) -> str:
+    """The command with its result returned (for scripts and tests); ``main`` is the console entry."""
     args = tyro.cli(Args, args=argv)
     rows = detection_eval.evaluate(args.tasks, range(args.seeds), args.out, progress=not args.quiet)
     table = detection_eval.summary_table(rows)
     (args.out / "summary.md").write_text(table + "\n")
     print(table)
     return table
+
+
+def main(argv: list[str] | None = None) -> None:
+    run(argv)  # console scripts exit with what main returns: nothing means status 0
 
 
 if __name__ == "__main__":

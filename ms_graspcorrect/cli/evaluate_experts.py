@@ -39,7 +39,8 @@ class Args:
     """No progress bar."""
 
 
-def main(argv: list[str] | None = None) -> dict:
+def run(argv: list[str] | None = None) -> dict:
+    """The command with its result returned (for scripts and tests); ``main`` is the console entry."""
     args = tyro.cli(Args, args=argv)
     jobs = expert_eval.jobs(args.tasks, args.noise_scales, range(args.first_seed, args.first_seed + args.seeds),
                             args.shard, args.num_shards)
@@ -50,6 +51,10 @@ def main(argv: list[str] | None = None) -> dict:
     (args.out / "summary.md").write_text(table + "\n")
     print(table)
     return summary
+
+
+def main(argv: list[str] | None = None) -> None:
+    run(argv)  # console scripts exit with what main returns: nothing means status 0
 
 
 if __name__ == "__main__":

@@ -39,7 +39,8 @@ class Args:
     threads: int | None = None
 
 
-def main(argv: list[str] | None = None) -> dict:
+def run(argv: list[str] | None = None) -> dict:
+    """The command with its result returned (for scripts and tests); ``main`` is the console entry."""
     args = tyro.cli(Args, args=argv)
     from ms_graspcorrect.training import evaluate as ev
     from ms_graspcorrect.training.data import PairDataset
@@ -58,6 +59,10 @@ def main(argv: list[str] | None = None) -> dict:
     table = ev.write(result, args.out, args.name, title=f"{args.name}: {args.split} split, goal={data.goal}")
     print(table)
     return result
+
+
+def main(argv: list[str] | None = None) -> None:
+    run(argv)  # console scripts exit with what main returns: nothing means status 0
 
 
 if __name__ == "__main__":

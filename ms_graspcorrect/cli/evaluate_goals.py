@@ -31,7 +31,8 @@ class Args:
     """No progress bars."""
 
 
-def main(argv: list[str] | None = None) -> str:
+def run(argv: list[str] | None = None) -> str:
+    """The command with its result returned (for scripts and tests); ``main`` is the console entry."""
     args = tyro.cli(Args, args=argv)
     rows = goal_eval.evaluate(args.tasks, range(args.seeds), args.out, lama_weights=args.lama_weights,
                               progress=not args.quiet)
@@ -42,6 +43,10 @@ def main(argv: list[str] | None = None) -> str:
     save_png(args.out / "figure.png", goal_eval.goal_figure(args.tasks, seed=args.figure_seed))
     print(table)
     return table
+
+
+def main(argv: list[str] | None = None) -> None:
+    run(argv)  # console scripts exit with what main returns: nothing means status 0
 
 
 if __name__ == "__main__":

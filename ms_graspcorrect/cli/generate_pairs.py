@@ -49,7 +49,8 @@ class Args:
     """No progress bars."""
 
 
-def main(argv: list[str] | None = None) -> dict:
+def run(argv: list[str] | None = None) -> dict:
+    """The command with its result returned (for scripts and tests); ``main`` is the console entry."""
     args = tyro.cli(Args, args=argv)
     noise = GraspNoise(args.noise_position, args.noise_yaw_deg, args.noise_tilt_deg)
     seeds = range(args.seed_start, args.seed_start + args.pairs)
@@ -64,6 +65,10 @@ def main(argv: list[str] | None = None) -> dict:
                             total_skipped=len(skipped))
         print(f"{task}: {report[task]}", flush=True)
     return report
+
+
+def main(argv: list[str] | None = None) -> None:
+    run(argv)  # console scripts exit with what main returns: nothing means status 0
 
 
 if __name__ == "__main__":

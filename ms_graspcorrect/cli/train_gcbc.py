@@ -74,7 +74,8 @@ def build_config(args: Args):
     return cfg
 
 
-def main(argv: list[str] | None = None) -> dict:
+def run(argv: list[str] | None = None) -> dict:
+    """The command with its result returned (for scripts and tests); ``main`` is the console entry."""
     args = tyro.cli(Args, args=argv)
     from ms_graspcorrect.training import evaluate as ev
     from ms_graspcorrect.training.data import PairDataset
@@ -98,6 +99,10 @@ def main(argv: list[str] | None = None) -> dict:
                 print(table)
         print(json.dumps(res))
     return res
+
+
+def main(argv: list[str] | None = None) -> None:
+    run(argv)  # console scripts exit with what main returns: nothing means status 0
 
 
 if __name__ == "__main__":

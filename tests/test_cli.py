@@ -1,0 +1,34 @@
+"""Console entry points: every script resolves, and returns None (a returned value would become the
+process's exit status: a dict or a table string exits 1)."""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import json
+import tomllib
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def scripts() -> dict[str, str]:
+    return tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
+
+
+def test_every_script_entry_returns_nothing():
+    for name, target in scripts().items():
+        module, _, attr = target.partition(":")
+        fn = getattr(importlib.import_module(module), attr)
+        assert inspect.signature(fn).return_annotation in (None, "None"), f"{name} -> {target} returns a value"
+
+
+def test_evaluate_summarize_only_runs_as_the_console_would(tmp_path):
+    from ms_graspcorrect.cli import evaluate_correction
+
+    rows = [dict(task="PickCube-v1", policy="expert", condition=c, seed_set=0, episode=0, seed=0, success=ok)
+            for c, ok in (("without", False), ("with", True), ("oracle", True))]
+    (tmp_path / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert evaluate_correction.main(["--summarize-only", "--out", str(tmp_path)]) is None
+    table = (tmp_path / "summary.md").read_text()
+    assert "| expert | with | 100.0 ± 0.0 |" in table and "1.00" in table.splitlines()[-1]
