@@ -25,6 +25,11 @@ from tqdm import tqdm
 
 @dataclass(frozen=True)
 class BCConfig:
+    """``space``: ``joint`` predicts pd_joint_pos targets; ``ee`` predicts the TCP target (position
+    and a 6D rotation, from the demonstrations' joint targets by forward kinematics) and acts in
+    pd_ee_pose."""
+
+    space: str = "joint"
     hidden: int = 256
     layers: int = 3
     steps: int = 4000
@@ -92,8 +97,30 @@ class BCPolicy:
         x = (with_step(obs, self.t) - s["obs_mean"]) / s["obs_std"]
         self.t += 1
         a = self.net(x) * s["act_std"] + s["act_mean"]
-        a[:, -1] = torch.where(a[:, -1] >= 0, torch.ones_like(a[:, -1]), -torch.ones_like(a[:, -1]))
-        return a
+        grip = torch.where(a[:, -1:] >= 0, torch.ones_like(a[:, -1:]), -torch.ones_like(a[:, -1:]))
+        if self.config.space == "ee":
+            from mani_skill.utils.geometry.rotation_conversions import matrix_to_euler_angles
+
+            return torch.cat([a[:, :3], matrix_to_euler_angles(rotation_6d_to_matrix(a[:, 3:9]), "XYZ"), grip], -1)
+        return torch.cat([a[:, :-1], grip], -1)
+
+
+def ee_labels(joint_actions: np.ndarray) -> np.ndarray:
+    """(N, 8) joint targets + gripper -> (N, 10) TCP position, 6D rotation, gripper (robot base)."""
+    from ms_graspcorrect.kinematics import PandaIK
+
+    q = torch.as_tensor(joint_actions[:, :7], dtype=torch.float32)
+    p, r = PandaIK().forward(q)
+    six = torch.cat([r[:, :, 0], r[:, :, 1]], -1)
+    return torch.cat([p, six, torch.as_tensor(joint_actions[:, 7:8])], -1).numpy()
+
+
+def rotation_6d_to_matrix(six: torch.Tensor) -> torch.Tensor:
+    a, b = six[:, :3], six[:, 3:]
+    x = a / a.norm(dim=-1, keepdim=True)
+    y = b - (x * b).sum(-1, keepdim=True) * x
+    y = y / y.norm(dim=-1, keepdim=True)
+    return torch.stack([x, y, torch.cross(x, y, dim=-1)], -1)
 
 
 def collect_demos(task: str, n: int, path: Path, progress: bool = True) -> dict[str, np.ndarray]:
@@ -140,7 +167,7 @@ def train(task: str, data: dict[str, np.ndarray], out: Path, config: BCConfig = 
           progress: bool = True) -> BCPolicy:
     torch.manual_seed(config.seed)
     obs = with_step(torch.as_tensor(data["obs"]), episode_steps(data["episode"]))
-    act = torch.as_tensor(data["act"])
+    act = torch.as_tensor(ee_labels(data["act"]) if config.space == "ee" else data["act"])
     stats = dict(obs_mean=obs.mean(0), obs_std=obs.std(0).clamp(min=1e-3), act_mean=act.mean(0),
                  act_std=act.std(0).clamp(min=1e-3))
     x, y = (obs - stats["obs_mean"]) / stats["obs_std"], (act - stats["act_mean"]) / stats["act_std"]
@@ -171,11 +198,12 @@ def main(argv=None) -> None:
     ap.add_argument("--task", nargs="+", required=True)
     ap.add_argument("--demos", type=int, default=60)
     ap.add_argument("--steps", type=int, default=BCConfig.steps)
+    ap.add_argument("--space", choices=("joint", "ee"), default="joint")
     ap.add_argument("--out", type=Path, default=Path("results/bc"))
     args = ap.parse_args(argv)
     for task in args.task:
         data = collect_demos(task, args.demos, args.out / task / "demos.npz")
-        train(task, data, args.out / task, BCConfig(steps=args.steps))
+        train(task, data, args.out / task, BCConfig(steps=args.steps, space=args.space))
 
 
 if __name__ == "__main__":

@@ -89,3 +89,15 @@ def test_summary_is_mean_and_std_over_seed_sets():
     table = correction_eval.table_1(summary)
     # gap closed = (83.3 - 50) / (100 - 50)
     assert "0.67" in table.splitlines()[-1]
+
+
+def test_ee_labels_are_the_forward_kinematics_of_the_joint_targets():
+    from ms_graspcorrect.baselines.bc_policy import ee_labels, rotation_6d_to_matrix
+    from ms_graspcorrect.kinematics import PandaIK
+
+    q = torch.tensor([[0.0, 0.3, 0.0, -2.0, 0.0, 2.3, 0.8, 1.0], [0.2, 0.1, -0.1, -2.2, 0.1, 2.0, 0.5, -1.0]])
+    labels = torch.as_tensor(ee_labels(q.numpy()))
+    p, r = PandaIK().forward(q[:, :7])
+    torch.testing.assert_close(labels[:, :3], p)
+    torch.testing.assert_close(rotation_6d_to_matrix(labels[:, 3:9]), r, atol=1e-5, rtol=0)
+    assert labels[:, 9].tolist() == [1.0, -1.0]
