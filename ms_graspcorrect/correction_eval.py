@@ -66,13 +66,10 @@ def run_episode(env, hook: GraspCorrect | None, policy, seed: int, max_steps: in
     e = hook if hook is not None else env
     obs, _ = e.reset(seed=seed)
     policy.reset(seed)
-    records, info, idle, last = [], {}, None, None
+    records, info, a = [], {}, None
     for _ in range(max_steps):
-        if hook is not None and hook.correcting.any():
-            idle = torch.zeros_like(last) if idle is None else idle
-            a = idle  # ignored by the hook for the correcting env
-        else:
-            a = last = policy.act(obs)
+        if hook is None or not hook.correcting.any():
+            a = policy.act(obs)  # while the hook corrects, its env ignores the action: resend the last
         obs, _, _, _, info = e.step(a)
         records += info.get("graspcorrect", [])
         if frames is not None:

@@ -119,10 +119,10 @@ def score(case: GoalCase, goal: GoalImage) -> dict:
     gt = case.clean.frame.rgb[0]
     gt_obj = case.masks(case.clean.frame)[0]
     inp = case.noisy.frame.rgb[0]
-    row = dict(pushed_mm=1000 * case.pushed, input_iou=mask_iou(case.masks(case.noisy.frame)[0], gt_obj), input_psnr=image_psnr(inp, gt),
+    obj, grip = case.masks(case.noisy.frame)
+    row = dict(pushed_mm=1000 * case.pushed, input_iou=mask_iou(obj, gt_obj), input_psnr=image_psnr(inp, gt),
                input_ssim=image_ssim(inp, gt))
     if goal.ok:
-        obj, grip = case.masks(case.noisy.frame)
         row.update(iou=mask_iou(goal.object_mask, gt_obj), psnr=image_psnr(goal.rgb, gt), ssim=image_ssim(goal.rgb, gt),
                    inpaint_psnr=image_psnr(goal.background, case.true_background.rgb[0], obj | grip),
                    seconds=goal.seconds)

@@ -35,6 +35,12 @@ def quat_to_matrix(q: torch.Tensor) -> torch.Tensor:
     return pk.quaternion_to_matrix(q)
 
 
+def matrix_to_quat(r: torch.Tensor) -> torch.Tensor:
+    """(B, 3, 3) rotation matrices -> (B, 4) unit wxyz quaternions."""
+    q = pk.matrix_to_quaternion(r)
+    return q / q.norm(dim=-1, keepdim=True)
+
+
 def rotation_error(r_target: torch.Tensor, r_current: torch.Tensor) -> torch.Tensor:
     """Axis-angle vector (B, 3) that rotates ``r_current`` onto ``r_target`` (world frame)."""
     r_err = r_target @ r_current.transpose(-1, -2)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import torch
 
-from ms_graspcorrect.kinematics import PandaIK
+from ms_graspcorrect.kinematics import PandaIK, matrix_to_quat
 
 
 @dataclass
@@ -37,7 +37,7 @@ def plan_joint_path(agent, ik: PandaIK, segments, step_length: float = 0.012, ik
     else:
         qpos = start_qpos.to(ik.device)
         p_prev, r_prev = ik.forward(qpos)
-        q_prev = _matrix_to_quat(r_prev)
+        q_prev = matrix_to_quat(r_prev)
     steps, failed = [], torch.zeros(qpos.shape[0], dtype=torch.bool, device=ik.device)
     ends = []
     for target, n, grip in segments:
@@ -63,13 +63,6 @@ def plan_joint_path(agent, ik: PandaIK, segments, step_length: float = 0.012, ik
         ends.append(len(steps))
         qpos, p_prev, q_prev = q_keys[-1], p1, q1
     return JointPath(torch.stack(steps, 0), failed, ends)
-
-
-def _matrix_to_quat(r: torch.Tensor) -> torch.Tensor:
-    import pytorch_kinematics as pk
-
-    q = pk.matrix_to_quaternion(r)
-    return q / q.norm(dim=-1, keepdim=True)
 
 
 def _smoothstep(x: float) -> float:

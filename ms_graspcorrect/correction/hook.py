@@ -40,7 +40,7 @@ from ms_graspcorrect.detection.geometry import ObjectView
 from ms_graspcorrect.goal import GoalComposer, GoalConfig
 from ms_graspcorrect.grasp_moment import HAND_CAMERA, robot_segmentation_ids
 from ms_graspcorrect.jsonl import append_row
-from ms_graspcorrect.kinematics import PandaIK
+from ms_graspcorrect.kinematics import PandaIK, matrix_to_quat
 from ms_graspcorrect.motion import plan_joint_path
 
 from .control import check_control_mode, control_action
@@ -369,7 +369,8 @@ class GraspCorrect(gym.Wrapper):
         base_m = base.to_transformation_matrix()[b].cpu().numpy().astype(np.float64)
         local = np.linalg.inv(base_m) @ tcp
         ctx = CorrectionContext(env=self.env, b=b, frame=frame, pre_frame=pre, tcp_world=tcp,
-                                action=np.r_[local[:3, 3], _matrix_quat(local[:3, :3]), 1.0], contacts=contacts,
+                                action=np.r_[local[:3, 3], matrix_to_quat(torch.as_tensor(local[None, :3, :3]))[0].numpy(), 1.0],
+                                contacts=contacts,
                                 goal=goal)
         corrected = np.asarray(self.route.corrected_pose(ctx), dtype=np.float64)
         rec.corrected_tcp = corrected.round(5).tolist()
@@ -405,8 +406,8 @@ class GraspCorrect(gym.Wrapper):
         def batch(m_b: np.ndarray) -> Pose:
             ms = now.copy()
             ms[b] = m_b
-            return Pose.create(torch.as_tensor(np.concatenate([ms[:, :3, 3], [_matrix_quat(r) for r in ms[:, :3, :3]]], -1),
-                                               dtype=torch.float32))
+            q = matrix_to_quat(torch.as_tensor(ms[:, :3, :3]))
+            return Pose.create_from_pq(p=torch.as_tensor(ms[:, :3, 3], dtype=torch.float32), q=q.float())
 
         opening = float(self._last_open[b])
         segments = [(batch(lifted(tcp)), None, opening), (batch(lifted(corrected)), None, opening),
@@ -470,13 +471,5 @@ class GraspCorrect(gym.Wrapper):
         if self._rerun is not None:
             self._rerun.flush()
         return super().close()
-
-
-def _matrix_quat(r: np.ndarray) -> np.ndarray:
-    """wxyz quaternion of a rotation matrix."""
-    import pytorch_kinematics as pk
-
-    q = pk.matrix_to_quaternion(torch.as_tensor(r, dtype=torch.float64)).numpy()
-    return q / np.linalg.norm(q)
 
 

@@ -90,11 +90,13 @@ class GCBCRoute:
 
 
 def pose_matrix(p, q_wxyz) -> np.ndarray:
-    w, x, y, z = np.asarray(q_wxyz, dtype=np.float64) / np.linalg.norm(q_wxyz)
+    """(4, 4) pose from a position and a wxyz quaternion."""
+    import torch
+
+    from ms_graspcorrect.kinematics import quat_to_matrix
+
     m = np.eye(4)
-    m[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                 [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                 [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]]
+    m[:3, :3] = quat_to_matrix(torch.as_tensor(np.asarray(q_wxyz, dtype=np.float64))[None])[0].numpy()
     m[:3, 3] = p
     return m
 
