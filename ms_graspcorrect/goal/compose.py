@@ -55,9 +55,7 @@ class GoalConfig:
         background_motion: ``reproject`` moves the restored background with the camera (from its
             depth), ``static`` keeps it where it is in o_{t(g)} (the paper).
         contact_offset: the contacts' midpoint in the TCP frame (m): the pad frames of panda_v2
-            sit 0.5 mm past the TCP along the approach axis. Measured on the clean experts at t(g)
-            and closed: 0.1-0.6 mm on four tasks; on InsertPeg the ring slides while the jaws
-            close and the pads end 7 mm lower and up to 6 mm to one side (docs/goal.md).
+            sit 0.5 mm past the TCP along the approach axis (4.55 cm along each finger link).
         feather: Gaussian sigma (px) of the object's alpha edge, softened inward only (outside
             the cut-out there is no object colour to blend); 0 for a hard edge.
         use_pre_frame: fill the object's pixels the t(g) frame lacks from o_{t(g)-W}.
