@@ -4,7 +4,7 @@ The point of this policy is that it was not written for GraspCorrect: it maps th
 state observation (and its own step count) to ``pd_joint_pos`` actions with an MLP, trained by regression on the clean
 expert's demonstrations, and grasps wherever its imitation puts the hand. Train it with::
 
-    python -m ms_graspcorrect.baselines.bc_policy --task StackBlocks-v1 --demos 60 --out results/bc
+    python -m ms_graspcorrect.baselines.bc_policy --task StackBlocks-v1 --demos 60 --out results/policies
 
 Demonstrations are written to ``<out>/<task>/demos.npz`` (resumable: existing demos are kept) and
 the checkpoint to ``<out>/<task>/bc.pt`` (weights, normalisers, config; written atomically).
@@ -172,18 +172,7 @@ def train(task: str, data: dict[str, np.ndarray], out: Path, config: BCConfig = 
                  act_std=act.std(0).clamp(min=1e-3))
     x, y = (obs - stats["obs_mean"]) / stats["obs_std"], (act - stats["act_mean"]) / stats["act_std"]
     net = BCNet(obs.shape[1], act.shape[1], config.hidden, config.layers)
-    opt = torch.optim.Adam(net.parameters(), lr=config.lr)
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, config.steps)
-    g = torch.Generator().manual_seed(config.seed)
-    bar = tqdm(range(config.steps), desc=f"bc {task}", disable=not progress)
-    for _ in bar:
-        idx = torch.randint(0, len(x), (config.batch,), generator=g)
-        loss = nn.functional.mse_loss(net(x[idx]), y[idx])
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        sched.step()
-        bar.set_postfix(loss=f"{loss.item():.4f}")
+    fit_regression(net, x, y, config.steps, config.batch, config.lr, config.seed, f"bc {task}", progress)
     out.mkdir(parents=True, exist_ok=True)
     ck = dict(weights=net.state_dict(), stats=stats, config=asdict(config), task=task, obs_dim=obs.shape[1],
               act_dim=act.shape[1], demos=int(len(np.unique(data["episode"]))))
@@ -193,13 +182,34 @@ def train(task: str, data: dict[str, np.ndarray], out: Path, config: BCConfig = 
     return BCPolicy(net, stats, config, task)
 
 
+def fit_regression(net: nn.Module, x: torch.Tensor, y: torch.Tensor, steps: int, batch: int, lr: float, seed: int,
+                   desc: str, progress: bool = True, weight_decay: float = 0.0, augment=None) -> nn.Module:
+    """Minibatch MSE regression of ``net(x)`` onto ``y`` with Adam(W) and a cosine schedule;
+    ``augment(x_batch, generator)``, if given, perturbs each input batch."""
+    torch.manual_seed(seed)
+    opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=weight_decay)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
+    g = torch.Generator().manual_seed(seed)
+    bar = tqdm(range(steps), desc=desc, disable=not progress)
+    for _ in bar:
+        idx = torch.randint(0, len(x), (batch,), generator=g)
+        xb = x[idx] if augment is None else augment(x[idx], g)
+        loss = nn.functional.mse_loss(net(xb), y[idx])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        sched.step()
+        bar.set_postfix(loss=f"{loss.item():.4f}")
+    return net.eval()
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--task", nargs="+", required=True)
     ap.add_argument("--demos", type=int, default=60)
     ap.add_argument("--steps", type=int, default=BCConfig.steps)
     ap.add_argument("--space", choices=("joint", "ee"), default="joint")
-    ap.add_argument("--out", type=Path, default=Path("results/bc"))
+    ap.add_argument("--out", type=Path, default=Path("results/policies"))
     args = ap.parse_args(argv)
     for task in args.task:
         data = collect_demos(task, args.demos, args.out / task / "demos.npz")

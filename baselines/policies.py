@@ -5,8 +5,10 @@
 
 - ``expert``: the scripted expert with the default grasp noise (:class:`GraspNoise`);
 - ``expert-clean``: the same without noise;
+- ``keyframe`` / ``keyframe:<path>``: the learned keyframe policy (:mod:`.keyframe_policy`); plain
+  ``keyframe`` reads ``<policy_dir>/<task>/keyframe.pt``, a folder path ``<path>/<task>/keyframe.pt``;
 - ``bc`` / ``bc:<path>``: the behaviour-cloned MLP (:mod:`.bc_policy`); plain ``bc`` reads
-  ``<bc_dir>/<task>/bc.pt``;
+  ``<policy_dir>/<task>/bc.pt``;
 - ``<file>.pt`` / ``torchscript:<file>``: a TorchScript module mapping the flat observation tensor
   (B, obs_dim) to the action (B, act_dim);
 - ``<module>:<factory>``: ``factory(env)`` from an importable module, returning an object with
@@ -62,19 +64,28 @@ class CallablePolicy:
         return act(obs) if callable(act) else self.fn(obs)
 
 
-def load_policy(spec: str, env, task: str, bc_dir: str | Path = "results/bc"):
+def load_policy(spec: str, env, task: str, policy_dir: str | Path = "results/policies"):
     """A policy for ``env`` (see the module docstring for the spec forms)."""
     if spec == "expert":
         return ExpertPolicy(env, GraspNoise())
     if spec == "expert-clean":
         return ExpertPolicy(env, GraspNoise.none())
+    if spec == "keyframe" or spec.startswith("keyframe:"):
+        from .keyframe_policy import KeyframePolicy
+
+        path = Path(policy_dir) if spec == "keyframe" else Path(spec.removeprefix("keyframe:"))
+        path = path / task / "keyframe.pt" if path.is_dir() else path
+        if not path.is_file():
+            raise FileNotFoundError(f"no keyframe policy for {task} at {path}; train one with "
+                                    f"`python -m ms_graspcorrect.baselines.keyframe_policy --task {task} --out <folder>`")
+        return KeyframePolicy.load(path, env)
     if spec == "bc" or spec.startswith("bc:"):
         from .bc_policy import BCPolicy
 
-        path = Path(bc_dir) / task / "bc.pt" if spec == "bc" else Path(spec[3:])
+        path = Path(policy_dir) / task / "bc.pt" if spec == "bc" else Path(spec[3:])
         if not path.is_file():
             raise FileNotFoundError(f"no BC checkpoint for {task} at {path}; train one with "
-                                    f"`python -m ms_graspcorrect.baselines.bc_policy --task {task} --out {Path(bc_dir)}`")
+                                    f"`python -m ms_graspcorrect.baselines.bc_policy --task {task} --out {Path(policy_dir)}`")
         return CallablePolicy(BCPolicy.load(path), spec)
     if spec.endswith(".pt") or spec.startswith("torchscript:"):
         path = Path(spec.removeprefix("torchscript:"))
@@ -96,4 +107,5 @@ def load_policy(spec: str, env, task: str, bc_dir: str | Path = "results/bc"):
         policy = factory(env)
         return policy if callable(getattr(policy, "act", None)) and callable(getattr(policy, "reset", None)) \
             else CallablePolicy(policy, spec)
-    raise ValueError(f"unknown policy spec {spec!r}: use expert, expert-clean, bc, bc:<path>, <file>.pt or module:factory")
+    raise ValueError(f"unknown policy spec {spec!r}: use expert, expert-clean, keyframe, keyframe:<path>, bc, bc:<path>, "
+                     f"<file>.pt or module:factory")

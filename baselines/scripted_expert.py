@@ -88,9 +88,14 @@ class ScriptedExpert:
         noise_seed: mixed with each episode's seed, so noise is reproducible per episode and
             independent of the placement randomness.
         config: motion timing.
+        aware: plan the lift and placement from the *executed* grasp (an expert that sees how it
+            grasped: its demonstrations vary the in-hand pose and still place the object right).
+            Default ``False``: from the intended grasp, as a policy that does not know it grasped
+            badly.
     """
 
-    def __init__(self, env, noise: GraspNoise | None = None, noise_seed: int = 0, config: ExpertConfig | None = None):
+    def __init__(self, env, noise: GraspNoise | None = None, noise_seed: int = 0, config: ExpertConfig | None = None,
+                 aware: bool = False):
         self.env = env.unwrapped
         if self.env.control_mode != "pd_joint_pos":
             raise ValueError(
@@ -101,6 +106,7 @@ class ScriptedExpert:
         self.noise = noise or GraspNoise.none()
         self.noise_seed = int(noise_seed)
         self.config = config or ExpertConfig()
+        self.aware = bool(aware)
         self.ik = PandaIK(device=self.env.device)
         self._plan: torch.Tensor | None = None
         self._t = 0
@@ -114,24 +120,28 @@ class ScriptedExpert:
         self.noise_offset, self.noise_quat = offset.numpy(), quat.numpy()
         intended = self.spec.reference_grasp()
         noise = Pose.create_from_pq(p=offset.to(intended.device), q=quat.to(intended.device))
-        self._plan, self.ik_failed, ends = self._plan_from(intended, noise)
+        (self._plan, self.ik_failed, ends), segments = self._plan_from(intended, noise)
         if self.ik_failed.any():
             # A parallel-jaw grasp is the same grasp turned by pi about the approach axis; the
             # other wrist turn is often reachable where the first is not (joint limits).
             flip = Pose.create_from_pq(p=torch.zeros(1, 3), q=torch.tensor([[0.0, 0.0, 0.0, 1.0]])).to(intended.device)
             failed = torch.as_tensor(self.ik_failed, device=intended.device)[:, None]
             retry = Pose.create(torch.where(failed, (intended * flip).raw_pose, intended.raw_pose))
-            plan, ik_failed, retry_ends = self._plan_from(retry, noise)
+            (plan, ik_failed, retry_ends), retry_segments = self._plan_from(retry, noise)
             if ik_failed.sum() < self.ik_failed.sum():
-                self._plan, self.ik_failed, ends = plan, ik_failed, retry_ends
+                self._plan, self.ik_failed, ends, segments = plan, ik_failed, retry_ends, retry_segments
         self.grasp_step = ends[2]  # first control step with the gripper closing
+        #: the plan's keyframes: (TCP pose in the world, steps or None, gripper) per segment, and
+        #: the control step at which each segment ends (what a keyframe policy learns from)
+        self.segments, self.segment_ends = segments, ends
         self._t = 0
 
     def _plan_from(self, intended: Pose, noise: Pose):
         """Segments of the episode for an intended grasp and the noise composed onto it."""
         executed = intended * noise
+        believed = executed if self.aware else intended  # the grasp as the policy believes it is
         obj = self.spec.target_actor_pose
-        obj_to_tcp = obj.inv() * intended  # grasp as the policy believes it is
+        obj_to_tcp = obj.inv() * believed
         c = self.config
         up = lambda pose, h: Pose.create_from_pq(  # noqa: E731 - world-z lift of a pose
             p=pose.p + torch.tensor([0.0, 0.0, h], device=pose.p.device), q=pose.q)
@@ -143,7 +153,7 @@ class ScriptedExpert:
             (executed, c.descend_steps, opening),
             (executed, c.settle_steps, opening),
             (executed, c.close_steps, CLOSED),
-            (up(intended, c.lift_height), None, CLOSED),
+            (up(believed, c.lift_height), None, CLOSED),
         ]
         for wp in self.spec.placement_waypoints():
             segments.append((wp * obj_to_tcp, None, CLOSED))
@@ -157,7 +167,7 @@ class ScriptedExpert:
             ]
         else:  # hold the object still at the last waypoint
             segments.append((release, c.settle_steps * 3, CLOSED))
-        return self._joint_plan(segments)
+        return self._joint_plan(segments), segments
 
     def _joint_plan(self, segments) -> tuple[torch.Tensor, np.ndarray, list[int]]:
         """(T, B, 8) joint/gripper targets, per-env IK failure, and the step each segment ends."""

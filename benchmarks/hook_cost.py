@@ -6,7 +6,8 @@
    trigger) timed next to an env step in the same moment, which other load on the machine does not
    skew; and the expert's approach (every step before its
    grasp moment) stepped through the bare env and through the hook, same seeds, state obs, with
-   full-state snapshots (the default) and with joint-only snapshots (``snapshot="robot"``).
+   each snapshot kind: packed PhysX state (``physx``, the default), ManiSkill's state dict
+   (``full``) and joints only (``robot``).
 2. Local compute per correction, by stage (frames = rendering o_t(g)-W from a state snapshot and
    o_t(g); detection with the offline selector; goal image; action; IK plan), from the hook's own
    records. The offline selector makes no VLM call; with a VLM the detection makes 9 calls
@@ -26,6 +27,7 @@ from ms_graspcorrect.envs import make_env
 from ms_graspcorrect.tasks import TASK_IDS
 
 STAGES = ("frames", "detection", "goal", "action", "plan", "total")
+SNAPSHOTS = ("physx", "full", "robot")
 
 
 def approach_ms(env, stepper, seed: int) -> float:
@@ -57,7 +59,7 @@ def bookkeeping_ms(task: str, n: int = 300) -> dict[str, float]:
             f()
         return (time.perf_counter() - t0) / n * 1000
 
-    out = dict(step=per_call(lambda: env.step(hold)), full=per_call(u.get_state_dict),
+    out = dict(step=per_call(lambda: env.step(hold)), physx=per_call(u.scene.px.pack), full=per_call(u.get_state_dict),
                robot=per_call(lambda: u.agent.robot.get_qpos().clone()), trigger=per_call(lambda: trigger(env, hold)))
     env.close()
     return out
@@ -70,13 +72,12 @@ def main() -> None:
     rows = []
     for task in TASK_IDS:
         env = make_env(task, max_episode_steps=400)
-        hook = GraspCorrect(env, CorrectionConfig(compose_goal=True))
-        hook.reset(seed=0)  # the one-off shader compile happens here, outside the timing
-        light = GraspCorrect(env, CorrectionConfig(snapshot="robot"))
-        light.reset(seed=0)
-        bare = [approach_ms(env, env, s) for s in range(args.seeds)]
-        hooked = [approach_ms(env, hook, s) for s in range(args.seeds)]
-        hooked_light = [approach_ms(env, light, s) for s in range(args.seeds)]
+        hooks = {m: GraspCorrect(env, CorrectionConfig(snapshot=m)) for m in SNAPSHOTS}
+        for h in hooks.values():
+            h.reset(seed=0)  # the one-off shader compile happens here, outside the timing
+        hook = hooks["physx"]
+        bare = np.median([approach_ms(env, env, s) for s in range(args.seeds)])
+        hooked = {m: np.median([approach_ms(env, h, s) for s in range(args.seeds)]) for m, h in hooks.items()}
         stages = {k: [] for k in STAGES}
         for s in range(args.seeds):
             expert = ScriptedExpert(env, noise=GraspNoise())
@@ -91,21 +92,21 @@ def main() -> None:
                         for k in STAGES:
                             stages[k].append(r["seconds"].get(k, np.nan))
         env.close()
-        b, h, hl = np.median(bare), np.median(hooked), np.median(hooked_light)
-        rows.append((task, b, h, 100 * (h - b) / b, hl, 100 * (hl - b) / b, *(1000 * np.nanmedian(stages[k]) if stages[k] else np.nan for k in STAGES)))
+        rows.append((task, bare, hooked, *(1000 * np.nanmedian(stages[k]) if stages[k] else np.nan for k in STAGES)))
         print(f"done {task}", flush=True)
-    print("\n| task | env step ms | full snapshot ms | joint snapshot ms | trigger, jaws commanded open, ms | "
-          "overhead, full | overhead, joints |")
-    print("|---|---|---|---|---|---|---|")
+    print("\n| task | env step ms | " + " | ".join(f"{m} snapshot ms" for m in SNAPSHOTS) + " | trigger, jaws commanded open, ms | "
+          + " | ".join(f"overhead, {m}" for m in SNAPSHOTS) + " |")
+    print("|---|---|" + "---|" * (2 * len(SNAPSHOTS) + 1))
     for task in TASK_IDS:
         m = bookkeeping_ms(task)
-        print(f"| {task} | {m['step']:.2f} | {m['full']:.3f} | {m['robot']:.4f} | {m['trigger']:.4f} | "
-              f"{100 * (m['full'] + m['trigger']) / m['step']:.1f}% | {100 * (m['robot'] + m['trigger']) / m['step']:.1f}% |")
-    print("\n| task | ms/step bare | hooked, not firing (snapshot=full) | overhead | hooked (snapshot=robot) | overhead | "
+        print(f"| {task} | {m['step']:.2f} | " + " | ".join(f"{m[k]:.4f}" for k in SNAPSHOTS) + f" | {m['trigger']:.4f} | "
+              + " | ".join(f"{100 * (m[k] + m['trigger']) / m['step']:.1f}%" for k in SNAPSHOTS) + " |")
+    print("\n| task | ms/step bare | " + " | ".join(f"hooked, {m}" for m in SNAPSHOTS) + " | "
           + " | ".join(f"{k} ms" for k in STAGES) + " |")
-    print("|---|---|---|---|---|---|" + "---|" * len(STAGES))
-    for task, b, h, o, hl, ol, *st in rows:
-        print(f"| {task} | {b:.2f} | {h:.2f} | {o:+.1f}% | {hl:.2f} | {ol:+.1f}% | " + " | ".join(f"{x:.0f}" for x in st) + " |")
+    print("|---|---|" + "---|" * (len(SNAPSHOTS) + len(STAGES)))
+    for task, b, hooked, *st in rows:
+        print(f"| {task} | {b:.2f} | " + " | ".join(f"{hooked[m]:.2f} ({100 * (hooked[m] - b) / b:+.1f}%)" for m in SNAPSHOTS)
+              + " | " + " | ".join(f"{x:.0f}" for x in st) + " |")
 
 
 if __name__ == "__main__":

@@ -8,7 +8,8 @@ Conditions:
   execution, the best grasp a correction could pick);
 - ``with-<ablation>``: ``with`` with a detection ablation of the paper's Table 3
   (``no-guided-prompting``, ``no-object-aware-sampling``, ``pivot``);
-- ``with-gcbc``: ``with`` whose action comes from a GCBC checkpoint.
+- ``with-gcbc``: ``with`` whose action comes from a GCBC checkpoint;
+- ``with-contact-depth``: ``with``, the grasp depth taken from the contacts instead of the policy.
 
 Episode ``i`` of seed set ``s`` resets with seed ``1000 * s + i`` in every condition, and a noisy
 policy draws the same noise for the same seed, so the conditions differ only by the hook. While the
@@ -48,6 +49,8 @@ def hook_for(env, condition: str, checkpoint: str | None = None, log_dir: str | 
         return GraspCorrect(env, cfg)
     if condition == "oracle":
         return GraspCorrect(env, replace(cfg, route="oracle"))
+    if condition == "with-contact-depth":
+        return GraspCorrect(env, replace(cfg, grasp_depth="contacts"))
     if condition == "with-gcbc":
         if checkpoint is None:
             raise ValueError("condition 'with-gcbc' needs --checkpoint (a GCBC checkpoint)")
@@ -55,7 +58,7 @@ def hook_for(env, condition: str, checkpoint: str | None = None, log_dir: str | 
     name = condition.removeprefix("with-")
     if condition.startswith("with-") and name in ABLATIONS:
         return GraspCorrect(env, cfg, detector=GraspDetector(config=ABLATIONS[name]))
-    raise ValueError(f"unknown condition {condition!r}: use without, with, oracle, with-gcbc or "
+    raise ValueError(f"unknown condition {condition!r}: use without, with, oracle, with-gcbc, with-contact-depth or "
                      f"with-<{'|'.join(ABLATIONS)}>")
 
 
@@ -94,7 +97,7 @@ def jobs(tasks, policies, conditions, seed_sets, episodes, first_seed_set: int =
 
 
 def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episodes: int = 10,
-             shard: int = 0, num_shards: int = 1, bc_dir: str = "results/bc", checkpoint: str | None = None,
+             shard: int = 0, num_shards: int = 1, policy_dir: str = "results/policies", checkpoint: str | None = None,
              control_mode: str = "pd_joint_pos", first_seed_set: int = 0, progress: bool = True) -> list[dict]:
     from ms_graspcorrect.baselines.policies import load_policy
 
@@ -115,7 +118,7 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
             if cond not in hooks:
                 hooks[cond] = hook_for(env, cond, checkpoint)
             if pol not in pols:
-                pols[pol] = load_policy(pol, env, task, bc_dir)
+                pols[pol] = load_policy(pol, env, task, policy_dir)
             row = run_episode(env, hooks[cond], pols[pol], seed=1000 * s + i)
             append_row(f, dict(task=task, policy=pol, condition=cond, seed_set=s, episode=i, **row))
     wanted = set(wanted)  # rows of other runs sharing the file (more episodes, other tasks) stay out
@@ -186,7 +189,7 @@ def write_summary(rows: list[dict], out: Path, conditions=CONDITIONS) -> str:
     return table
 
 
-def record_video(task: str, policy_spec: str, condition: str, seed: int, path: Path, bc_dir: str = "results/bc",
+def record_video(task: str, policy_spec: str, condition: str, seed: int, path: Path, policy_dir: str = "results/policies",
                  fps: int = 20) -> dict:
     """An mp4 of one episode from the env's render camera (rendering every step: slow, ~0.3 s a frame)."""
     import imageio.v2 as imageio
@@ -196,7 +199,7 @@ def record_video(task: str, policy_spec: str, condition: str, seed: int, path: P
     env = make_env(task, render=True, max_episode_steps=MAX_STEPS)
     hook = hook_for(env, condition)
     frames: list = []
-    row = run_episode(env, hook, load_policy(policy_spec, env, task, bc_dir), seed, frames=frames)
+    row = run_episode(env, hook, load_policy(policy_spec, env, task, policy_dir), seed, frames=frames)
     env.close()
     path.parent.mkdir(parents=True, exist_ok=True)
     imageio.mimsave(path, [np.asarray(f, dtype=np.uint8) for f in frames], fps=fps)

@@ -92,3 +92,22 @@ def test_large_grasp_noise_breaks_the_task(task, state_env):
     expert = ScriptedExpert(state_env(task), noise=GraspNoise(position=0.04, yaw_deg=30))
     successes = sum(bool(expert.run_episode(seed).success[0]) for seed in range(3))
     assert successes <= 1
+
+
+def test_an_aware_expert_plans_the_placement_from_the_grasp_it_made(state_env):
+    """Default: the lift and placement keep the intended object-to-hand transform; ``aware``: the
+    executed one, so the waypoints move with the grasp noise."""
+    env = state_env("StackBlocks-v1")
+    plans = {}
+    for aware in (False, True):
+        expert = ScriptedExpert(env, noise=GraspNoise(), aware=aware)
+        env.reset(seed=3)
+        expert.reset(3)
+        grasp, lift, place = (expert.segments[k][0] for k in (1, 4, -1))
+        plans[aware] = (grasp.p[0], lift.p[0], grasp.q[0], lift.q[0], place.p[0])
+    grasp, lift, gq, lq, _ = plans[True]
+    torch.testing.assert_close(lift[:2], grasp[:2])  # straight up from the executed grasp
+    torch.testing.assert_close(lq, gq)
+    offset = float((plans[False][1][:2] - plans[True][1][:2]).norm())
+    assert 0.001 < offset <= GraspNoise().position + 1e-6  # the noise moved the aware plan
+    assert float((plans[False][4] - plans[True][4]).norm()) > 0.001

@@ -24,8 +24,9 @@ from ms_graspcorrect.tasks import TASK_IDS
 class Args:
     tasks: tuple[str, ...] = TASK_IDS
     """Task ids (this package's and the stock PickCube-v1, StackCube-v1, PegInsertionSide-v1, PlugCharger-v1)."""
-    policies: tuple[str, ...] = ("expert", "bc")
-    """Policy specs: expert, expert-clean, bc, bc:<path>, <file>.pt (TorchScript), module:factory."""
+    policies: tuple[str, ...] = ("expert", "keyframe")
+    """Policy specs: expert, expert-clean, keyframe, keyframe:<folder>, bc, bc:<path>, <file>.pt (TorchScript),
+    module:factory."""
     conditions: tuple[str, ...] = correction_eval.CONDITIONS
     """without, with, oracle, with-gcbc, with-<detection ablation>."""
     seed_sets: int = 3
@@ -37,8 +38,8 @@ class Args:
     out: Path = Path("results/correction")
     shard: int = 0
     num_shards: int = 1
-    bc_dir: str = "results/bc"
-    """Where `bc` finds <task>/bc.pt."""
+    policy_dir: str = "results/policies"
+    """Where `keyframe` and `bc` find <task>/keyframe.pt and <task>/bc.pt."""
     checkpoint: str | None = None
     """GCBC checkpoint for the with-gcbc condition."""
     control_mode: str = "pd_joint_pos"
@@ -59,14 +60,14 @@ def run(argv: list[str] | None = None) -> str:
         rows = [r for p in sorted(args.out.glob("*.jsonl")) for r in read_results(p)]
     else:
         rows = correction_eval.evaluate(args.tasks, args.policies, args.conditions, args.out, args.seed_sets,
-                                        args.episodes, args.shard, args.num_shards, args.bc_dir, args.checkpoint,
+                                        args.episodes, args.shard, args.num_shards, args.policy_dir, args.checkpoint,
                                         args.control_mode, args.first_seed_set, progress=not args.quiet)
         for task in args.tasks:
             for pol in args.policies:
                 for cond in args.conditions:
                     for i in range(args.videos):
                         correction_eval.record_video(task, pol, cond, i,
-                                                     args.out / "videos" / f"{task}_{pol}_{cond}_seed{i}.mp4", args.bc_dir)
+                                                     args.out / "videos" / f"{task}_{pol}_{cond}_seed{i}.mp4", args.policy_dir)
     table = correction_eval.write_summary(rows, args.out, args.conditions)
     print(table)
     return table

@@ -54,6 +54,9 @@ STOCK_DESCRIPTIONS = {
 }
 
 
+SNAPSHOTS = ("physx", "full", "robot")
+
+
 @dataclass(frozen=True)
 class CorrectionConfig:
     """How the hook triggers, bounds and executes a correction.
@@ -61,22 +64,28 @@ class CorrectionConfig:
     Attributes:
         route: ``geometric`` (default; no weights), ``gcbc`` (needs ``checkpoint``) or ``oracle``.
         checkpoint: GCBC checkpoint path for ``route="gcbc"``.
+        grasp_depth: for the geometric route, ``policy`` (default: keep the policy's depth along
+            the approach axis when within 1 cm of the contacts') or ``contacts``.
         window: W, steps between the pre-grasp frame and t(g) (the paper: 10).
         close_below: a gripper command below this is "close" (ManiSkill's Panda: -1 closed, +1 open).
         open_above: the jaws count as open when each finger joint is above this (m; max 0.04).
         near: the TCP must be within this distance (m) of a movable actor's origin.
         max_shift: a corrected TCP further than this (m) from the policy's is refused.
         max_turn_deg: a corrected TCP turned further than this about any axis is refused.
+        min_shift, min_turn_deg: a corrected TCP closer than both of these to the policy's is not
+            worth a re-grasp (the offline detector's median contact error is ~5 mm): the policy's
+            grasp is kept, as ``already-stable``.
         stage_budget_s: a correction whose frames + detection + goal + action stages took longer
             (local compute and VLM time together) is abandoned.
         back_off: how far (m) the open hand rises along the approach axis before re-approaching.
         descend_steps, settle_steps, close_steps: control steps of the final descent, of holding
             still before closing, and of closing.
-        snapshot: what the ring keeps each step for the pre-grasp frame. ``full`` (default; what
-            docs/results.md measured): the whole simulator state (``get_state_dict``, ~0.7 ms a
-            step), exact even if the approach moved an object. ``robot``: the joint positions only
-            (~5 us a step); o_t(g)-W is then rendered with the arm where it was and the objects
-            where they are at t(g).
+        snapshot: what the ring keeps each step for the pre-grasp frame. ``physx`` (default): the
+            CPU physics system's packed state (``PhysxCpuSystem.pack``, a few us a step), the whole
+            scene exactly; on the GPU backend, which cannot pack, it falls back to ``full``.
+            ``full``: ManiSkill's ``get_state_dict`` (~0.7 ms a step). ``robot``: the joint
+            positions only (~5 us a step); o_t(g)-W is then rendered with the arm where it was and
+            the objects where they are at t(g).
         compose_goal: compose the goal image even when the route does not need it (for the record).
         max_corrections: per env and episode.
         log_dir: write corrections.jsonl and the stage images here.
@@ -85,18 +94,21 @@ class CorrectionConfig:
 
     route: str = "geometric"
     checkpoint: str | None = None
+    grasp_depth: str = "policy"
     window: int = PRE_GRASP_WINDOW
     close_below: float = 0.0
     open_above: float = 0.015
     near: float = 0.10
     max_shift: float = 0.06
     max_turn_deg: float = 60.0
+    min_shift: float = 0.005
+    min_turn_deg: float = 5.0
     stage_budget_s: float = 60.0
     back_off: float = 0.05
     descend_steps: int = 10
     settle_steps: int = 3
     close_steps: int = 8
-    snapshot: str = "full"
+    snapshot: str = "physx"
     compose_goal: bool = True
     max_corrections: int = 1
     log_dir: str | None = None
@@ -105,10 +117,12 @@ class CorrectionConfig:
     def __post_init__(self):
         if self.window < 1:
             raise ValueError(f"window must be >= 1; got {self.window}")
-        if self.snapshot not in ("robot", "full"):
-            raise ValueError(f"snapshot must be 'robot' or 'full'; got {self.snapshot!r}")
+        if self.snapshot not in SNAPSHOTS:
+            raise ValueError(f"snapshot must be one of {', '.join(SNAPSHOTS)}; got {self.snapshot!r}")
         if self.max_shift <= 0 or self.max_turn_deg <= 0 or self.stage_budget_s <= 0:
             raise ValueError("max_shift, max_turn_deg and stage_budget_s must be > 0")
+        if not (0 <= self.min_shift < self.max_shift and 0 <= self.min_turn_deg < self.max_turn_deg):
+            raise ValueError("need 0 <= min_shift < max_shift and 0 <= min_turn_deg < max_turn_deg")
 
 
 @dataclass
@@ -211,10 +225,12 @@ class GraspCorrect(gym.Wrapper):
                              f"robot_uids='panda_wristcam' (it has {sorted(u.scene.sensors)})")
         self.detector = detector or GraspDetector(config=DetectionConfig())
         self.composer = composer or GoalComposer(GoalConfig())
-        self.route = route or make_route(c.route, c.checkpoint)
+        self.route = route or make_route(c.route, c.checkpoint, c.grasp_depth)
         self.trigger = GraspTrigger(c.close_below, c.open_above, c.near)
         self.ik = PandaIK(device=u.device)
         self._states: deque = deque(maxlen=c.window + 1)
+        can_pack = callable(getattr(u.scene.px, "pack", None))
+        self.snapshot = "full" if c.snapshot == "physx" and not can_pack else c.snapshot
         self._episode = -1
         self._rerun = None
         self._warm = False
@@ -252,8 +268,7 @@ class GraspCorrect(gym.Wrapper):
     def step(self, action):
         u = self.env.unwrapped
         a = torch.as_tensor(action, dtype=torch.float32).reshape(u.num_envs, -1).clone()
-        robot = u.agent.robot
-        self._states.append(robot.get_qpos().clone() if self.config.snapshot == "robot" else u.get_state_dict())
+        self._states.append(self._take_snapshot())
         opening = a[:, -1] >= self.config.close_below
         self._last_open = torch.where(opening.cpu(), a[:, -1].cpu(), self._last_open)
         events = []
@@ -269,6 +284,21 @@ class GraspCorrect(gym.Wrapper):
         if events:
             info["graspcorrect"] = [r.to_json() for r in events]
         return obs, reward, terminated, truncated, info
+
+    def _take_snapshot(self):
+        u = self.env.unwrapped
+        if self.snapshot == "physx":
+            return u.scene.px.pack()
+        return u.agent.robot.get_qpos().clone() if self.snapshot == "robot" else u.get_state_dict()
+
+    def _restore_snapshot(self, state) -> None:
+        u = self.env.unwrapped
+        if self.snapshot == "physx":
+            u.scene.px.unpack(state)
+        elif self.snapshot == "robot":
+            u.agent.robot.set_qpos(state)
+        else:
+            u.set_state_dict(state)
 
     def _queued_actions(self, policy_action: torch.Tensor) -> torch.Tensor:
         targets = torch.zeros(policy_action.shape[0], 8)
@@ -325,7 +355,7 @@ class GraspCorrect(gym.Wrapper):
         # Frames: o_t(g)-W from the oldest snapshot in the ring, then o_t(g); the state is put back.
         now = self._states[-1]
         rec.pre_frame_steps = len(self._states) - 1
-        restore = u.agent.robot.set_qpos if c.snapshot == "robot" else u.set_state_dict
+        restore = self._restore_snapshot
         restore(self._states[0])
         pre = capture(self.env, [HAND_CAMERA])[HAND_CAMERA][b]
         tcp_pre = u.agent.tcp.pose.to_transformation_matrix()[b].cpu().numpy()
@@ -384,6 +414,10 @@ class GraspCorrect(gym.Wrapper):
         if rec.shift_mm > c.max_shift * 1000 or rec.turn_deg > c.max_turn_deg:
             rec.reason = (f"the corrected grasp is too far from the policy's: {rec.shift_mm:.0f} mm, {rec.turn_deg:.0f} deg "
                           f"(bounds {c.max_shift * 1000:.0f} mm, {c.max_turn_deg:.0f} deg)")
+            return None
+        if rec.shift_mm < c.min_shift * 1000 and rec.turn_deg < c.min_turn_deg:
+            rec.reason = (f"already-stable: the corrected grasp is within {c.min_shift * 1000:.0f} mm and "
+                          f"{c.min_turn_deg:.0f} deg of the policy's ({rec.shift_mm:.1f} mm, {rec.turn_deg:.1f} deg)")
             return None
 
         t0 = time.perf_counter()

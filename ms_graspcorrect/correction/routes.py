@@ -41,16 +41,32 @@ class ActionRoute(Protocol):
 
 
 class GeometricRoute:
+    """The TCP whose pads sit on the detected contacts, keeping t(g)'s approach axis.
+
+    ``depth="policy"`` (default) also keeps the policy's depth along the approach axis when it is
+    within ``depth_tolerance`` of the contacts' (the top-down pre-grasp view says where on the
+    contour to grip, while the detector's depth is a fixed 12 mm below the top; a policy's depth
+    comes from its demonstrations). ``depth="contacts"`` takes the contacts' depth always.
+    """
+
     name = "geometric"
     needs_goal_image = False
 
-    def __init__(self, contact_offset=(0.0, 0.0, 0.0005)):
-        self.contact_offset = contact_offset
+    def __init__(self, contact_offset=(0.0, 0.0, 0.0005), depth: str = "policy", depth_tolerance: float = 0.01):
+        if depth not in ("policy", "contacts"):
+            raise ValueError(f"depth must be 'policy' or 'contacts'; got {depth!r}")
+        self.contact_offset, self.depth, self.depth_tolerance = contact_offset, depth, depth_tolerance
 
     def corrected_pose(self, ctx: CorrectionContext) -> np.ndarray:
         if ctx.contacts is None:
             raise ValueError("the geometric route needs the detected contacts")
-        return goal_tcp_pose(np.asarray(ctx.contacts, dtype=np.float64), ctx.tcp_world, self.contact_offset)
+        pose = goal_tcp_pose(np.asarray(ctx.contacts, dtype=np.float64), ctx.tcp_world, self.contact_offset)
+        if self.depth == "policy":
+            z = pose[:3, 2]
+            dz = float((ctx.tcp_world[:3, 3] - pose[:3, 3]) @ z)
+            if abs(dz) <= self.depth_tolerance:
+                pose[:3, 3] += dz * z
+        return pose
 
 
 class OracleRoute:
@@ -101,9 +117,9 @@ def pose_matrix(p, q_wxyz) -> np.ndarray:
     return m
 
 
-def make_route(name: str, checkpoint=None) -> ActionRoute:
+def make_route(name: str, checkpoint=None, depth: str = "policy") -> ActionRoute:
     if name == "geometric":
-        return GeometricRoute()
+        return GeometricRoute(depth=depth)
     if name == "oracle":
         return OracleRoute()
     if name == "gcbc":

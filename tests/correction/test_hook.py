@@ -53,16 +53,22 @@ def test_stock_task_end_to_end_with_logs_and_rerun(tmp_path):
     env.close()
 
 
-class FarRoute:
-    """A route whose corrected pose is 1.5 m in front of the robot: out of reach."""
+class OffsetRoute:
+    """A route whose corrected pose is the policy's own, moved by ``offset`` (m, world)."""
 
-    name = "far"
     needs_goal_image = False
+
+    def __init__(self, offset):
+        self.name, self.offset = "offset", np.asarray(offset)
 
     def corrected_pose(self, ctx):
         pose = ctx.tcp_world.copy()
-        pose[:3, 3] += [1.5, 0.0, 0.0]
+        pose[:3, 3] += self.offset
         return pose
+
+
+FAR = [1.5, 0.0, 0.0]  # 1.5 m in front of the robot: out of reach
+NEAR = [0.0, 0.002, 0.0]  # 2 mm to the side: inside the dead band
 
 
 def _policy_trajectory(env, seed):
@@ -87,14 +93,21 @@ def _assert_kept(env, hooked, seed, reason):
 
 def test_unreachable_pose_keeps_the_policy_grasp(state_env):
     env = state_env("StackBlocks-v1")
-    hooked = GraspCorrect(env, CorrectionConfig(max_shift=5.0, max_turn_deg=180.0), route=FarRoute())
+    hooked = GraspCorrect(env, CorrectionConfig(max_shift=5.0, max_turn_deg=180.0), route=OffsetRoute(FAR))
     _assert_kept(env, hooked, seed=2, reason="unreachable")
 
 
 def test_too_far_a_correction_is_refused(state_env):
     env = state_env("StackBlocks-v1")
-    hooked = GraspCorrect(env, CorrectionConfig(), route=FarRoute())
+    hooked = GraspCorrect(env, CorrectionConfig(), route=OffsetRoute(FAR))
     _assert_kept(env, hooked, seed=2, reason="too far")
+
+
+def test_a_correction_inside_the_dead_band_keeps_the_policy_grasp(state_env):
+    env = state_env("StackBlocks-v1")
+    hooked = GraspCorrect(env, CorrectionConfig(), route=OffsetRoute(NEAR))
+    _assert_kept(env, hooked, seed=2, reason="already-stable")
+    assert hooked.records[-1].shift_mm == pytest.approx(2.0, abs=0.1)
 
 
 def test_detection_failure_keeps_the_policy_grasp(state_env):
@@ -167,3 +180,19 @@ def test_trigger_waits_for_the_grasp(state_env):
     assert steps[1][1] == "corrected"  # the joint-only snapshot path rendered its pre-grasp frame
     assert hooked.records[-1].pre_frame_steps == 10 and hooked.records[-1].images["pre_grasp"].shape == (128, 128, 3)
 
+
+
+def test_packed_physx_snapshot_renders_the_same_pre_grasp_frame_as_the_state_dict(state_env):
+    """The default ring (packed PhysX state, a few us a step) gives the same o_t(g)-W, pixel for
+    pixel, as ManiSkill's full state dict, and leaves the episode where it was."""
+    env = state_env("StackBlocks-v1")
+    images, after = {}, {}
+    for mode in ("physx", "full"):
+        hooked = GraspCorrect(env, CorrectionConfig(route="oracle", compose_goal=False, snapshot=mode))
+        assert hooked.snapshot == mode
+        records, _, tcps = run(env, hooked, seed=6, extra_steps=0)
+        assert [r["outcome"] for r in records] == ["pending", "corrected"]
+        images[mode] = hooked.records[-1].images["pre_grasp"].astype(int)
+        after[mode] = tcps[-1][:3, 3]
+    assert np.abs(images["physx"] - images["full"]).max() <= 2
+    np.testing.assert_allclose(after["physx"], after["full"], atol=2e-3)

@@ -34,7 +34,7 @@ def test_policy_specs(state_env, tmp_path):
     with pytest.raises(FileNotFoundError, match="missing.pt"):
         load_policy(str(tmp_path / "missing.pt"), env, "StackBlocks-v1")
     with pytest.raises(FileNotFoundError, match="bc_policy --task StackBlocks-v1"):
-        load_policy("bc", env, "StackBlocks-v1", bc_dir=tmp_path)
+        load_policy("bc", env, "StackBlocks-v1", policy_dir=tmp_path)
     with pytest.raises(ValueError, match="cannot load policy factory"):
         load_policy("tests.correction.policy_factory:nope", env, "StackBlocks-v1")
     with pytest.raises(ValueError, match="unknown policy spec"):

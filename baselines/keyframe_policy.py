@@ -1,0 +1,299 @@
+"""A learned keyframe policy to correct: state -> the next TCP keyframe, reached by a motion planner.
+
+The paper corrects 3D Diffuser Actor, a *keyframe* policy: it predicts the next end-effector pose
+and gripper state from the observation, and a motion planner gets the arm there. This is the
+state-based, CPU-sized version of that idea, trained here on the clean scripted expert's
+demonstrations and not written for GraspCorrect:
+
+- a demonstration is cut into the expert's segments (pre-grasp, descent, close, lift, transport,
+  release, ...); each gives one sample: the env's flat state observation when the segment starts
+  and the keyframe index -> the segment's TCP target (position and 6D rotation in the robot base
+  frame) and gripper command;
+- an MLP regresses the keyframe from the observation; the policy predicts one keyframe at a time,
+  from the observation at that moment, and reaches it with the same joint-space planner as the
+  expert (:func:`~ms_graspcorrect.motion.plan_joint_path`), with the demonstrations' timing;
+- it grasps wherever its regression puts the hand: a few millimetres to centimetres off, and
+  turned, which is the kind of grasp error the hook is for.
+
+When the env has advanced without it (another controller drove the arm, e.g. the hook executing a
+correction), the policy takes its current keyframe as done and predicts the next one from the
+current observation. Train with::
+
+    python -m ms_graspcorrect.baselines.keyframe_policy --task StackBlocks-v1 --demos 150 --out results/policies
+
+Demonstrations go to ``<out>/<task>/keyframes.npz`` (resumable: saved every 10 episodes, existing
+ones kept), the checkpoint to ``<out>/<task>/keyframe.pt`` (written atomically), and the held-out
+keyframe errors to ``<out>/<task>/keyframe_eval.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from .bc_policy import BCNet, fit_regression, rotation_6d_to_matrix
+
+#: demonstration seeds start here, so that no demonstration scene is an evaluation scene
+DEMO_SEED = 100000
+
+
+@dataclass(frozen=True)
+class KeyframeConfig:
+    hidden: int = 512
+    layers: int = 3
+    steps: int = 8000
+    batch: int = 256
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    #: Gaussian noise (in units of each observation feature's std) added to the inputs while
+    #: training, so that states a little off the demonstrations' still map to sensible keyframes
+    obs_noise: float = 0.0
+    holdout: float = 0.1
+    seed: int = 0
+
+
+def _base_frame_labels(expert) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The expert's segments as (K, 9) base-frame TCP position + 6D rotation, (K,) gripper
+    commands and (K,) fixed step counts (-1 where the planner sizes the segment by distance)."""
+    u = expert.env
+    base_inv = u.agent.robot.pose.inv()
+    poses, grips, steps = [], [], []
+    for pose, n, grip in expert.segments:
+        local = (base_inv * pose).to_transformation_matrix()[0].cpu()
+        poses.append(torch.cat([local[:3, 3], local[:3, 0], local[:3, 1]]).numpy())
+        grips.append(float(grip))
+        steps.append(-1 if n is None else int(n))
+    return np.stack(poses).astype(np.float32), np.array(grips, np.float32), np.array(steps, np.int64)
+
+
+def _save(path: Path, data: dict[str, np.ndarray]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, **data)
+    os.replace(tmp, path)
+
+
+def collect_keyframes(task: str, n: int, path: Path, noise: float = 0.0, progress: bool = True) -> dict[str, np.ndarray]:
+    """``n`` expert episodes (seeds ``DEMO_SEED + i``); the successful ones become
+    demonstrations: obs (D, K, obs_dim) at each segment start, pose (D, K, 9), grip (D, K),
+    steps (K,), seed (D,). Tried seeds are remembered in ``tried`` so a rerun goes on.
+
+    ``noise`` > 0 varies the demonstrated grasps (:meth:`GraspNoise.scaled` of the default noise,
+    e.g. 0.4: up to 10 mm and 8 deg) with an expert that plans the rest from the grasp it made
+    (``aware``), as varied human demonstrations would be; 0 gives the clean expert's."""
+    from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
+    from ms_graspcorrect.envs import make_env
+
+    data = dict(np.load(path)) if path.is_file() else {}
+    if data and float(data.get("noise", 0.0)) != noise:
+        raise ValueError(f"{path} holds demonstrations with grasp noise {float(data['noise'])}, not {noise}; "
+                         f"use another --out")
+    tried = int(data.get("tried", 0))
+    if tried >= n:
+        return data
+    env = make_env(task)
+    expert = ScriptedExpert(env, noise=GraspNoise.scaled(noise) if noise > 0 else None, noise_seed=1, aware=True)
+    rows = {k: list(data[k]) for k in ("obs", "pose", "grip", "seed")} if data else dict(obs=[], pose=[], grip=[], seed=[])
+    steps = data.get("steps")
+    for i in tqdm(range(tried, n), desc=f"keyframe demos {task}", disable=not progress):
+        seed = DEMO_SEED + i
+        obs, _ = env.reset(seed=seed)
+        expert.reset(seed)
+        starts = [0] + list(expert.segment_ends[:-1])
+        pose, grip, seg_steps = _base_frame_labels(expert)
+        seen, info = [], {}
+        for t in range(expert.horizon):
+            if t in starts:
+                seen.append(obs[0].cpu().numpy())
+            obs, _, _, _, info = env.step(expert.act())
+        if bool(info["success"][0]) and not expert.ik_failed.any():
+            if steps is not None and (len(seg_steps) != len(steps) or (seg_steps != steps).any()):
+                raise RuntimeError(f"{task}: the expert's segments changed between demonstrations")
+            steps = seg_steps
+            rows["obs"].append(np.stack(seen).astype(np.float32))
+            rows["pose"].append(pose)
+            rows["grip"].append(grip)
+            rows["seed"].append(seed)
+        if (i + 1) % 10 == 0 or i + 1 == n:
+            if rows["seed"]:
+                _save(path, dict(**{k: np.stack(v) for k, v in rows.items()}, steps=steps, tried=np.array(i + 1),
+                                 noise=np.array(noise)))
+    env.close()
+    if not rows["seed"]:
+        raise RuntimeError(f"{task}: none of {n} expert episodes succeeded; no demonstrations")
+    return dict(np.load(path))
+
+
+def _inputs(obs: torch.Tensor, k: int | torch.Tensor, num_keyframes: int) -> torch.Tensor:
+    k = torch.as_tensor(k).reshape(-1).expand(obs.shape[0])
+    return torch.cat([obs, torch.nn.functional.one_hot(k.long(), num_keyframes).float()], -1)
+
+
+class KeyframePolicy:
+    """``reset(seed)`` after ``env.reset``, then ``act(obs) -> (B, 8)`` pd_joint_pos targets and
+    gripper command. All envs of a batch share the keyframe clock."""
+
+    def __init__(self, net: BCNet, ck: dict, env=None):
+        self.net, self.ck = net.eval(), ck
+        self.stats = ck["stats"]
+        self.steps = [None if s < 0 else int(s) for s in ck["steps"]]
+        self.grip_values = torch.as_tensor(ck["grip_values"])
+        self.env = env
+        self.ik = None
+        self.reset()
+
+    @classmethod
+    def load(cls, path: str | Path, env=None) -> KeyframePolicy:
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"keyframe policy checkpoint not found: {path}")
+        try:
+            ck = torch.load(path, map_location="cpu", weights_only=False)
+            cfg = ck["config"]
+            net = BCNet(ck["in_dim"], 10, cfg["hidden"], cfg["layers"])
+            net.load_state_dict(ck["weights"])
+        except Exception as e:
+            raise ValueError(f"{path} is not a readable keyframe policy checkpoint: {e}") from e
+        return cls(net, ck, env)
+
+    @property
+    def num_keyframes(self) -> int:
+        return len(self.steps)
+
+    def reset(self, seed: int | None = None) -> None:
+        self.k, self._plan, self._pos, self._last_step, self._held = -1, None, 0, None, 0
+
+    @torch.no_grad()
+    def predict(self, obs, k: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Keyframe ``k`` from ``obs``: (B, 4, 4) TCP pose in the robot base frame, (B,) gripper."""
+        s = self.stats
+        obs = torch.as_tensor(obs, dtype=torch.float32).reshape(-1, s["obs_mean"].shape[0])
+        x = _inputs((obs - s["obs_mean"]) / s["obs_std"], k, self.num_keyframes)
+        y = self.net(x) * s["y_std"] + s["y_mean"]
+        m = torch.eye(4).repeat(len(y), 1, 1)
+        m[:, :3, :3] = rotation_6d_to_matrix(y[:, 3:9])
+        m[:, :3, 3] = y[:, :3]
+        grip = self.grip_values[(y[:, 9:10] - self.grip_values[None]).abs().argmin(-1)]
+        return m, grip
+
+    def _next_keyframe(self, obs) -> None:
+        from mani_skill.utils.structs.pose import Pose
+
+        from ms_graspcorrect.kinematics import PandaIK, matrix_to_quat
+        from ms_graspcorrect.motion import plan_joint_path
+
+        u = self.env.unwrapped
+        self.ik = self.ik or PandaIK(device=u.device)
+        self.k += 1
+        m, grip = self.predict(obs, self.k)
+        local = Pose.create_from_pq(p=m[:, :3, 3], q=matrix_to_quat(m[:, :3, :3]).float())
+        target = u.agent.robot.pose * local.to(u.device)
+        path = plan_joint_path(u.agent, self.ik, [(target, self.steps[self.k], grip[:, None].to(u.device))])
+        self._plan, self._pos = path.targets.to(u.device), 0
+
+    @torch.no_grad()
+    def act(self, obs) -> torch.Tensor:
+        if self.env is None:
+            raise RuntimeError("KeyframePolicy needs the env it drives: KeyframePolicy.load(path, env)")
+        step = int(self.env.unwrapped.elapsed_steps.max())
+        if self._last_step is not None and step != self._last_step + 1 and self._plan is not None:
+            self._pos = len(self._plan)  # someone else drove the arm: this keyframe is done
+        self._last_step = step
+        if (self._plan is None or self._pos >= len(self._plan)) and self.k + 1 < self.num_keyframes:
+            self._next_keyframe(obs)
+        if self._pos >= len(self._plan):
+            self._held += 1
+            return self._plan[-1]
+        self._pos += 1
+        return self._plan[self._pos - 1]
+
+    @property
+    def done(self) -> bool:
+        """The last keyframe is reached and held for a few steps."""
+        return self._held >= 5
+
+
+def train(task: str, data: dict[str, np.ndarray], out: Path, config: KeyframeConfig = KeyframeConfig(),
+          progress: bool = True) -> dict:
+    """Fit the keyframe MLP on all but a held-out ``config.holdout`` of the demonstrations; write
+    the checkpoint and the held-out errors per keyframe. Returns those errors."""
+    d, k_n, obs_dim = data["obs"].shape
+    rng = np.random.default_rng(config.seed)
+    order = rng.permutation(d)
+    n_test = int(round(config.holdout * d)) if d >= 10 else 0
+    test, fit = order[:n_test], order[n_test:]
+    obs = torch.as_tensor(data["obs"])
+    y = torch.cat([torch.as_tensor(data["pose"]), torch.as_tensor(data["grip"])[..., None]], -1)
+    o_fit, y_fit = obs[fit].reshape(-1, obs_dim), y[fit].reshape(-1, 10)
+    stats = dict(obs_mean=o_fit.mean(0), obs_std=o_fit.std(0).clamp(min=1e-3), y_mean=y_fit.mean(0),
+                 y_std=y_fit.std(0).clamp(min=1e-3))
+    ks = torch.arange(k_n).repeat(len(fit))
+    x = _inputs((o_fit - stats["obs_mean"]) / stats["obs_std"], ks, k_n)
+    torch.manual_seed(config.seed)
+    net = BCNet(x.shape[1], 10, config.hidden, config.layers)
+    def augment(xb: torch.Tensor, g: torch.Generator) -> torch.Tensor:
+        noise = torch.randn(xb.shape[0], obs_dim, generator=g) * config.obs_noise
+        return torch.cat([xb[:, :obs_dim] + noise, xb[:, obs_dim:]], -1)
+
+    fit_regression(net, x, (y_fit - stats["y_mean"]) / stats["y_std"], config.steps, config.batch, config.lr,
+                   config.seed, f"keyframe {task}", progress, weight_decay=config.weight_decay,
+                   augment=augment if config.obs_noise > 0 else None)
+    ck = dict(weights=net.state_dict(), stats=stats, config=asdict(config), task=task, in_dim=x.shape[1],
+              steps=data["steps"].tolist(), grip_values=np.unique(data["grip"]).tolist(),
+              demos=int(len(fit)), held_out_seeds=data["seed"][test].tolist())
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / "keyframe.pt.tmp"
+    torch.save(ck, tmp)
+    os.replace(tmp, out / "keyframe.pt")
+    report = dict(task=task, demos=int(len(fit)), held_out=int(n_test), per_keyframe=[])
+    if n_test:
+        policy = KeyframePolicy(net, ck)
+        for k in range(k_n):
+            m, _ = policy.predict(obs[test, k], k)
+            true = y[test, k]
+            pos = (m[:, :3, 3] - true[:, :3]).norm(dim=-1) * 1000
+            r_true = rotation_6d_to_matrix(true[:, 3:9])
+            cos = ((m[:, :3, :3].transpose(1, 2) @ r_true).diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2
+            rot = torch.rad2deg(torch.arccos(cos.clamp(-1, 1)))
+            report["per_keyframe"].append(dict(keyframe=k, pos_mm_median=round(float(pos.median()), 2),
+                                               pos_mm_max=round(float(pos.max()), 2),
+                                               rot_deg_median=round(float(rot.median()), 2),
+                                               rot_deg_max=round(float(rot.max()), 2)))
+    (out / "keyframe_eval.json").write_text(json.dumps(report, indent=1))
+    return report
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--task", nargs="+", required=True)
+    ap.add_argument("--demos", type=int, default=150, help="expert episodes to try (failed ones are dropped)")
+    ap.add_argument("--demo-noise", type=float, default=0.0,
+                    help="vary the demonstrated grasps: this fraction of the default grasp noise (0: clean)")
+    ap.add_argument("--train-demos", type=int, default=None,
+                    help="train on the demonstrations of the first N tried seeds only (default: all)")
+    ap.add_argument("--demo-dir", type=Path, default=None,
+                    help="read <demo-dir>/<task>/keyframes.npz (default: <out>/<task>/keyframes.npz)")
+    ap.add_argument("--steps", type=int, default=KeyframeConfig.steps)
+    ap.add_argument("--obs-noise", type=float, default=KeyframeConfig.obs_noise,
+                    help="input noise while training, in units of each feature's std (0: none)")
+    ap.add_argument("--out", type=Path, default=Path("results/policies"))
+    args = ap.parse_args(argv)
+    for task in args.task:
+        data = collect_keyframes(task, args.demos, (args.demo_dir or args.out) / task / "keyframes.npz", args.demo_noise)
+        if args.train_demos is not None:
+            keep = data["seed"] < DEMO_SEED + args.train_demos
+            data = {k: v[keep] if k in ("obs", "pose", "grip", "seed") else v for k, v in data.items()}
+        report = train(task, data, args.out / task, KeyframeConfig(steps=args.steps, obs_noise=args.obs_noise))
+        for row in report["per_keyframe"]:
+            print(task, row)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,62 @@
+"""The learned keyframe policy: demonstrations, training, checkpoints, and driving the env."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from ms_graspcorrect.baselines.keyframe_policy import KeyframeConfig, KeyframePolicy, collect_keyframes, train
+from ms_graspcorrect.baselines.policies import load_policy
+from ms_graspcorrect.correction import CorrectionConfig, GraspCorrect
+from ms_graspcorrect.correction_eval import run_episode
+
+TASK = "StackBlocks-v1"
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    out = tmp_path_factory.mktemp("kf")
+    data = collect_keyframes(TASK, 12, out / TASK / "keyframes.npz", progress=False)
+    report = train(TASK, data, out / TASK, KeyframeConfig(steps=1500, hidden=128, holdout=0.2), progress=False)
+    return out, data, report
+
+
+def test_demonstrations_resume_and_hold_the_expert_keyframes(trained, tmp_path):
+    out, data, _ = trained
+    d, k, obs_dim = data["obs"].shape
+    assert d >= 10 and k == len(data["steps"]) >= 8 and data["pose"].shape == (d, k, 9)
+    assert set(np.unique(data["grip"])) == {-1.0, 1.0}
+    # Rerunning with the same count collects nothing new; asking for a different noise is refused.
+    again = collect_keyframes(TASK, 12, out / TASK / "keyframes.npz", progress=False)
+    assert np.array_equal(again["obs"], data["obs"])
+    with pytest.raises(ValueError, match="grasp noise"):
+        collect_keyframes(TASK, 13, out / TASK / "keyframes.npz", noise=0.4, progress=False)
+
+
+def test_training_fits_the_keyframes_and_reports_held_out_errors(trained):
+    out, data, report = trained
+    assert report["held_out"] >= 2 and len(report["per_keyframe"]) == data["obs"].shape[1]
+    policy = KeyframePolicy.load(out / TASK / "keyframe.pt")
+    # On its training demonstrations, the grasp keyframe (the descent, k=1) is within 1 cm.
+    seeds = set(policy.ck["held_out_seeds"])
+    fit = [i for i, s in enumerate(data["seed"]) if s not in seeds]
+    m, grip = policy.predict(torch.as_tensor(data["obs"][fit, 1]), 1)
+    err = (m[:, :3, 3] - torch.as_tensor(data["pose"][fit, 1, :3])).norm(dim=-1)
+    assert float(err.median()) < 0.01 and (grip == 1.0).all()
+    bad = out / "bad.pt"
+    bad.write_bytes(b"\x00garbage")
+    with pytest.raises(ValueError, match="bad.pt"):
+        KeyframePolicy.load(bad)
+
+
+def test_the_policy_drives_the_env_and_the_hook_takes_over_at_its_grasp(trained, state_env):
+    out, _, _ = trained
+    env = state_env(TASK)
+    policy = load_policy(f"keyframe:{out}", env, TASK)
+    with pytest.raises(FileNotFoundError, match="keyframe_policy --task"):
+        load_policy("keyframe", env, TASK, policy_dir=out / "nowhere")
+    row = run_episode(env, GraspCorrect(env, CorrectionConfig(route="oracle", compose_goal=False)), policy, seed=7)
+    # It reached its grasp (the hook fired on its close command) and went on to its last keyframe.
+    assert row["outcome"] in ("corrected", "kept-policy-grasp") and row["step"] > 20
+    assert policy.k == policy.num_keyframes - 1 and policy.done

@@ -1,0 +1,61 @@
+"""Several envs under the hook at once (the CPU's vectorised path): each env corrects on its own."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
+from ms_graspcorrect.correction import CorrectionConfig, GraspCorrect, make_vector_env
+from ms_graspcorrect.envs import make_env
+
+TASK, SEEDS = "PickCube-v1", (1, 5)
+CONFIG = CorrectionConfig(compose_goal=False)
+
+
+def _final(records):
+    return [r for r in records if r["outcome"] != "pending"]
+
+
+def _solo(seed: int, steps: int) -> dict:
+    env = make_env(TASK, max_episode_steps=400)
+    hooked = GraspCorrect(env, CONFIG)
+    expert = ScriptedExpert(env, noise=GraspNoise())
+    hooked.reset(seed=seed)
+    expert.reset(seed)
+    records = []
+    for _ in range(steps):
+        records += hooked.step(expert.act())[4].get("graspcorrect", [])
+    env.close()
+    (rec,) = _final(records)
+    return rec
+
+
+def test_vector_env_corrects_each_env_independently():
+    envs = make_vector_env(TASK, len(SEEDS), CONFIG, max_episode_steps=400)
+    experts = [ScriptedExpert(slot.unwrapped, noise=GraspNoise()) for slot in envs.envs]
+    obs, _ = envs.reset(seed=list(SEEDS))
+    assert obs.shape[0] == len(SEEDS)
+    for expert, seed in zip(experts, SEEDS):
+        expert.reset(seed)
+    assert experts[0].grasp_step != experts[1].grasp_step  # the grasp moments come at different steps
+    steps = max(e.horizon for e in experts)
+    records = [[] for _ in SEEDS]
+    busy_steps = [0, 0]
+    for _ in range(steps):
+        actions = np.stack([e.act()[0].cpu().numpy() for e in experts])
+        _, _, _, _, info = envs.step(actions)
+        for i, slot in enumerate(envs.envs):
+            busy_steps[i] += int(slot.hook.correcting[0])
+            if "graspcorrect" in info and info["_graspcorrect"][i]:
+                records[i] += info["graspcorrect"][i]
+    for i, seed in enumerate(SEEDS):
+        (rec,) = _final(records[i])
+        assert rec["outcome"] == "corrected" and rec["step"] == experts[i].grasp_step
+        # It drove its own env for exactly its plan (read after each step: the plan's first step
+        # runs in the step that fires, its last clears the flag).
+        assert busy_steps[i] == rec["executed_steps"] - 1
+        # The same correction as the env alone, unaffected by the other env's correction.
+        solo = _solo(seed, steps)
+        assert solo["step"] == rec["step"]
+        np.testing.assert_allclose(np.asarray(rec["corrected_tcp"]), np.asarray(solo["corrected_tcp"]), atol=3e-3)
+    envs.close()
