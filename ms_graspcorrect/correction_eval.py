@@ -9,7 +9,7 @@ Conditions:
 - ``with-<ablation>``: ``with`` with a detection ablation of the paper's Table 3
   (``no-guided-prompting``, ``no-object-aware-sampling``, ``pivot``);
 - ``with-gcbc``: ``with`` whose action comes from a GCBC checkpoint;
-- ``with-contact-depth``: ``with``, the grasp depth taken from the contacts instead of the policy.
+- ``with-policy-depth``: ``with``, the grasp depth kept from the policy instead of the contacts.
 
 Episode ``i`` of seed set ``s`` resets with seed ``1000 * s + i`` in every condition, and a noisy
 policy draws the same noise for the same seed, so the conditions differ only by the hook. While the
@@ -49,8 +49,8 @@ def hook_for(env, condition: str, checkpoint: str | None = None, log_dir: str | 
         return GraspCorrect(env, cfg)
     if condition == "oracle":
         return GraspCorrect(env, replace(cfg, route="oracle"))
-    if condition == "with-contact-depth":
-        return GraspCorrect(env, replace(cfg, grasp_depth="contacts"))
+    if condition == "with-policy-depth":
+        return GraspCorrect(env, replace(cfg, grasp_depth="policy"))
     if condition == "with-gcbc":
         if checkpoint is None:
             raise ValueError("condition 'with-gcbc' needs --checkpoint (a GCBC checkpoint)")
@@ -58,7 +58,7 @@ def hook_for(env, condition: str, checkpoint: str | None = None, log_dir: str | 
     name = condition.removeprefix("with-")
     if condition.startswith("with-") and name in ABLATIONS:
         return GraspCorrect(env, cfg, detector=GraspDetector(config=ABLATIONS[name]))
-    raise ValueError(f"unknown condition {condition!r}: use without, with, oracle, with-gcbc, with-contact-depth or "
+    raise ValueError(f"unknown condition {condition!r}: use without, with, oracle, with-gcbc, with-policy-depth or "
                      f"with-<{'|'.join(ABLATIONS)}>")
 
 
@@ -162,8 +162,13 @@ def table_1(summary: dict, conditions=CONDITIONS) -> str:
             if w and wo and o and o["mean"] > wo["mean"]:
                 gaps.append((w["mean"] - wo["mean"]) / (o["mean"] - wo["mean"]))
         if gaps:
-            lines.append(f"| {pol} | gap closed (with - without) / (oracle - without) | "
+            lines.append(f"| {pol} | gap closed (with - without) / (oracle - without), mean over tasks | "
                          + " | ".join("" for _ in tasks) + f" | {np.mean(gaps):.2f} |")
+        avg = {c: [summary[f"{t}|{pol}|{c}"]["mean"] for t in tasks if f"{t}|{pol}|{c}" in summary]
+               for c in ("with", "without", "oracle")}
+        if all(len(v) == len(tasks) for v in avg.values()) and np.mean(avg["oracle"]) > np.mean(avg["without"]):
+            ratio = (np.mean(avg["with"]) - np.mean(avg["without"])) / (np.mean(avg["oracle"]) - np.mean(avg["without"]))
+            lines.append(f"| {pol} | gap closed, on the averages | " + " | ".join("" for _ in tasks) + f" | {ratio:.2f} |")
     return "\n".join(lines)
 
 

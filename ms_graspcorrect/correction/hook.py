@@ -64,8 +64,9 @@ class CorrectionConfig:
     Attributes:
         route: ``geometric`` (default; no weights), ``gcbc`` (needs ``checkpoint``) or ``oracle``.
         checkpoint: GCBC checkpoint path for ``route="gcbc"``.
-        grasp_depth: for the geometric route, ``policy`` (default: keep the policy's depth along
-            the approach axis when within 1 cm of the contacts') or ``contacts``.
+        grasp_depth: for the geometric route, ``contacts`` (default: the detector's depth) or
+            ``policy`` (keep the policy's depth along the approach axis when within 1 cm of the
+            contacts'; measured worse, docs/results.md).
         window: W, steps between the pre-grasp frame and t(g) (the paper: 10).
         close_below: a gripper command below this is "close" (ManiSkill's Panda: -1 closed, +1 open).
         open_above: the jaws count as open when each finger joint is above this (m; max 0.04).
@@ -94,7 +95,7 @@ class CorrectionConfig:
 
     route: str = "geometric"
     checkpoint: str | None = None
-    grasp_depth: str = "policy"
+    grasp_depth: str = "contacts"
     window: int = PRE_GRASP_WINDOW
     close_below: float = 0.0
     open_above: float = 0.015

@@ -43,16 +43,17 @@ class ActionRoute(Protocol):
 class GeometricRoute:
     """The TCP whose pads sit on the detected contacts, keeping t(g)'s approach axis.
 
-    ``depth="policy"`` (default) also keeps the policy's depth along the approach axis when it is
-    within ``depth_tolerance`` of the contacts' (the top-down pre-grasp view says where on the
-    contour to grip, while the detector's depth is a fixed 12 mm below the top; a policy's depth
-    comes from its demonstrations). ``depth="contacts"`` takes the contacts' depth always.
+    ``depth="contacts"`` (default) puts the pads at the contacts' depth (the detector's: 12 mm
+    below the object's top). ``depth="policy"`` keeps the policy's depth along the approach axis
+    when it is within ``depth_tolerance`` of the contacts' (the idea: the top-down view says where
+    on the contour to grip, the policy's demonstrations how deep); it measured worse for the noisy
+    expert and for two of three learned policies (docs/results.md).
     """
 
     name = "geometric"
     needs_goal_image = False
 
-    def __init__(self, contact_offset=(0.0, 0.0, 0.0005), depth: str = "policy", depth_tolerance: float = 0.01):
+    def __init__(self, contact_offset=(0.0, 0.0, 0.0005), depth: str = "contacts", depth_tolerance: float = 0.01):
         if depth not in ("policy", "contacts"):
             raise ValueError(f"depth must be 'policy' or 'contacts'; got {depth!r}")
         self.contact_offset, self.depth, self.depth_tolerance = contact_offset, depth, depth_tolerance
@@ -117,7 +118,7 @@ def pose_matrix(p, q_wxyz) -> np.ndarray:
     return m
 
 
-def make_route(name: str, checkpoint=None, depth: str = "policy") -> ActionRoute:
+def make_route(name: str, checkpoint=None, depth: str = "contacts") -> ActionRoute:
     if name == "geometric":
         return GeometricRoute(depth=depth)
     if name == "oracle":
