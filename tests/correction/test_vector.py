@@ -59,3 +59,17 @@ def test_vector_env_corrects_each_env_independently():
         assert solo["step"] == rec["step"]
         np.testing.assert_allclose(np.asarray(rec["corrected_tcp"]), np.asarray(solo["corrected_tcp"]), atol=3e-3)
     envs.close()
+
+
+def test_async_vector_env_runs_a_process_per_env():
+    """The asynchronous form (a process per env, for policies that only read observations)."""
+    envs = make_vector_env(TASK, 2, CONFIG, asynchronous=True, max_episode_steps=400)
+    try:
+        obs, _ = envs.reset(seed=[1, 5])
+        assert obs.shape[0] == 2 and not np.allclose(obs[0], obs[1])  # two scenes
+        hold = np.tile(np.r_[obs[:, :7].mean(0), 1.0], (2, 1)).astype(np.float32)
+        obs2, reward, terminated, truncated, info = envs.step(hold)
+        assert obs2.shape == obs.shape and reward.shape == (2,) and not truncated.any()
+        assert "graspcorrect" not in info  # open jaws far from the cubes: nothing fires
+    finally:
+        envs.close()
