@@ -174,7 +174,13 @@ class KeyframePolicy:
     def predict(self, obs, k: int) -> tuple[torch.Tensor, torch.Tensor]:
         """Keyframe ``k`` from ``obs``: (B, 4, 4) TCP pose in the robot base frame, (B,) gripper."""
         s = self.stats
-        obs = torch.as_tensor(obs, dtype=torch.float32).reshape(-1, s["obs_mean"].shape[0])
+        if isinstance(obs, dict):
+            raise ValueError("KeyframePolicy reads the flat state observation: make the env with obs_mode='state'")
+        obs = torch.as_tensor(obs, dtype=torch.float32)
+        if obs.shape[-1] != s["obs_mean"].shape[0]:
+            raise ValueError(f"observation has {obs.shape[-1]} features; this policy was trained on "
+                             f"{s['obs_mean'].shape[0]} (another task or obs mode?)")
+        obs = obs.reshape(-1, s["obs_mean"].shape[0])
         x = _inputs((obs - s["obs_mean"]) / s["obs_std"], k, self.num_keyframes)
         y = self.net(x) * s["y_std"] + s["y_mean"]
         m = torch.eye(4).repeat(len(y), 1, 1)

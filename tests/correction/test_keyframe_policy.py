@@ -44,6 +44,10 @@ def test_training_fits_the_keyframes_and_reports_held_out_errors(trained):
     m, grip = policy.predict(torch.as_tensor(data["obs"][fit, 1]), 1)
     err = (m[:, :3, 3] - torch.as_tensor(data["pose"][fit, 1, :3])).norm(dim=-1)
     assert float(err.median()) < 0.01 and (grip == 1.0).all()
+    with pytest.raises(ValueError, match="features"):
+        policy.predict(torch.zeros(1, data["obs"].shape[2] + 3), 0)
+    with pytest.raises(ValueError, match="obs_mode='state'"):
+        policy.predict({"agent": torch.zeros(1, 9)}, 0)
     bad = out / "bad.pt"
     bad.write_bytes(b"\x00garbage")
     with pytest.raises(ValueError, match="bad.pt"):
