@@ -111,8 +111,12 @@ def ee_labels(joint_actions: np.ndarray) -> np.ndarray:
 
     q = torch.as_tensor(joint_actions[:, :7], dtype=torch.float32)
     p, r = PandaIK().forward(q)
-    six = torch.cat([r[:, :, 0], r[:, :, 1]], -1)
-    return torch.cat([p, six, torch.as_tensor(joint_actions[:, 7:8])], -1).numpy()
+    return torch.cat([p, matrix_to_rotation_6d(r), torch.as_tensor(joint_actions[:, 7:8])], -1).numpy()
+
+
+def matrix_to_rotation_6d(r: torch.Tensor) -> torch.Tensor:
+    """(..., 3, 3) rotations -> (..., 6): the first two columns (inverse of :func:`rotation_6d_to_matrix`)."""
+    return torch.cat([r[..., :, 0], r[..., :, 1]], -1)
 
 
 def rotation_6d_to_matrix(six: torch.Tensor) -> torch.Tensor:
@@ -156,11 +160,25 @@ def collect_demos(task: str, n: int, path: Path, progress: bool = True) -> dict[
         ep_l.append(np.full(len(o), i))
     env.close()
     data = dict(obs=np.concatenate(obs_l), act=np.concatenate(act_l), episode=np.concatenate(ep_l))
+    save_npz(path, data)
+    return data
+
+
+def save_npz(path: Path, data: dict[str, np.ndarray]) -> None:
+    """Write ``data`` to ``path`` under a temporary name first, so an interrupted run leaves the
+    previous file whole."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp.npz")
     np.savez(tmp, **data)
     os.replace(tmp, path)
-    return data
+
+
+def save_checkpoint(ck: dict, path: Path) -> None:
+    """``torch.save`` under a temporary name, then renamed into place."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(ck, tmp)
+    os.replace(tmp, path)
 
 
 def train(task: str, data: dict[str, np.ndarray], out: Path, config: BCConfig = BCConfig(),
@@ -173,12 +191,9 @@ def train(task: str, data: dict[str, np.ndarray], out: Path, config: BCConfig = 
     x, y = (obs - stats["obs_mean"]) / stats["obs_std"], (act - stats["act_mean"]) / stats["act_std"]
     net = BCNet(obs.shape[1], act.shape[1], config.hidden, config.layers)
     fit_regression(net, x, y, config.steps, config.batch, config.lr, config.seed, f"bc {task}", progress)
-    out.mkdir(parents=True, exist_ok=True)
     ck = dict(weights=net.state_dict(), stats=stats, config=asdict(config), task=task, obs_dim=obs.shape[1],
               act_dim=act.shape[1], demos=int(len(np.unique(data["episode"]))))
-    tmp = out / "bc.pt.tmp"
-    torch.save(ck, tmp)
-    os.replace(tmp, out / "bc.pt")
+    save_checkpoint(ck, out / "bc.pt")
     return BCPolicy(net, stats, config, task)
 
 

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -38,7 +37,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from .bc_policy import BCNet, fit_regression, rotation_6d_to_matrix
+from .bc_policy import BCNet, fit_regression, matrix_to_rotation_6d, rotation_6d_to_matrix, save_checkpoint, save_npz
 
 #: demonstration seeds start here, so that no demonstration scene is an evaluation scene
 DEMO_SEED = 100000
@@ -67,17 +66,10 @@ def _base_frame_labels(expert) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     poses, grips, steps = [], [], []
     for pose, n, grip in expert.segments:
         local = (base_inv * pose).to_transformation_matrix()[0].cpu()
-        poses.append(torch.cat([local[:3, 3], local[:3, 0], local[:3, 1]]).numpy())
+        poses.append(torch.cat([local[:3, 3], matrix_to_rotation_6d(local[:3, :3])]).numpy())
         grips.append(float(grip))
         steps.append(-1 if n is None else int(n))
     return np.stack(poses).astype(np.float32), np.array(grips, np.float32), np.array(steps, np.int64)
-
-
-def _save(path: Path, data: dict[str, np.ndarray]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, **data)
-    os.replace(tmp, path)
 
 
 def collect_keyframes(task: str, n: int, path: Path, noise: float = 0.0, progress: bool = True) -> dict[str, np.ndarray]:
@@ -123,7 +115,7 @@ def collect_keyframes(task: str, n: int, path: Path, noise: float = 0.0, progres
             rows["seed"].append(seed)
         if (i + 1) % 10 == 0 or i + 1 == n:
             if rows["seed"]:
-                _save(path, dict(**{k: np.stack(v) for k, v in rows.items()}, steps=steps, tried=np.array(i + 1),
+                save_npz(path, dict(**{k: np.stack(v) for k, v in rows.items()}, steps=steps, tried=np.array(i + 1),
                                  noise=np.array(noise)))
     env.close()
     if not rows["seed"]:
@@ -254,20 +246,18 @@ def train(task: str, data: dict[str, np.ndarray], out: Path, config: KeyframeCon
     ck = dict(weights=net.state_dict(), stats=stats, config=asdict(config), task=task, in_dim=x.shape[1],
               steps=data["steps"].tolist(), grip_values=np.unique(data["grip"]).tolist(),
               demos=int(len(fit)), held_out_seeds=data["seed"][test].tolist())
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = out / "keyframe.pt.tmp"
-    torch.save(ck, tmp)
-    os.replace(tmp, out / "keyframe.pt")
+    save_checkpoint(ck, out / "keyframe.pt")
     report = dict(task=task, demos=int(len(fit)), held_out=int(n_test), per_keyframe=[])
     if n_test:
+        from ms_graspcorrect.kinematics import matrix_to_quat
+        from ms_graspcorrect.motion import quat_angle
+
         policy = KeyframePolicy(net, ck)
         for k in range(k_n):
             m, _ = policy.predict(obs[test, k], k)
             true = y[test, k]
             pos = (m[:, :3, 3] - true[:, :3]).norm(dim=-1) * 1000
-            r_true = rotation_6d_to_matrix(true[:, 3:9])
-            cos = ((m[:, :3, :3].transpose(1, 2) @ r_true).diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2
-            rot = torch.rad2deg(torch.arccos(cos.clamp(-1, 1)))
+            rot = torch.rad2deg(quat_angle(matrix_to_quat(m[:, :3, :3]), matrix_to_quat(rotation_6d_to_matrix(true[:, 3:9]))))
             report["per_keyframe"].append(dict(keyframe=k, pos_mm_median=round(float(pos.median()), 2),
                                                pos_mm_max=round(float(pos.max()), 2),
                                                rot_deg_median=round(float(rot.median()), 2),

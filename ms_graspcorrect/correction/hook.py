@@ -356,11 +356,10 @@ class GraspCorrect(gym.Wrapper):
         # Frames: o_t(g)-W from the oldest snapshot in the ring, then o_t(g); the state is put back.
         now = self._states[-1]
         rec.pre_frame_steps = len(self._states) - 1
-        restore = self._restore_snapshot
-        restore(self._states[0])
+        self._restore_snapshot(self._states[0])
         pre = capture(self.env, [HAND_CAMERA])[HAND_CAMERA][b]
         tcp_pre = u.agent.tcp.pose.to_transformation_matrix()[b].cpu().numpy()
-        restore(now)
+        self._restore_snapshot(now)
         frame = capture(self.env, [HAND_CAMERA])[HAND_CAMERA][b]
         rec.images.update(pre_grasp=pre.rgb[0], grasp=frame.rgb[0])
         tcp = u.agent.tcp.pose.to_transformation_matrix()[b].cpu().numpy().astype(np.float64)
