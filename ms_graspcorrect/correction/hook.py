@@ -84,8 +84,8 @@ class CorrectionConfig:
         snapshot: what the ring keeps each step for the pre-grasp frame. ``physx`` (default): the
             CPU physics system's packed state (``PhysxCpuSystem.pack``, a few us a step), the whole
             scene exactly; on the GPU backend, which cannot pack, it falls back to ``full``.
-            ``full``: ManiSkill's ``get_state_dict`` (~0.7 ms a step). ``robot``: the joint
-            positions only (~5 us a step); o_t(g)-W is then rendered with the arm where it was and
+            ``full``: ManiSkill's ``get_state_dict`` (0.2-0.8 ms a step here). ``robot``: the joint
+            positions only (4-17 us a step here); o_t(g)-W is then rendered with the arm where it was and
             the objects where they are at t(g).
         compose_goal: compose the goal image even when the route does not need it (for the record).
         max_corrections: per env and episode.
