@@ -19,7 +19,7 @@ from ms_graspcorrect.baselines import GraspNoise
 from ms_graspcorrect.detection.detector import GraspDetector
 from ms_graspcorrect.detection.selectors import VLMSelector
 from ms_graspcorrect.detection.vlm import VLMReply
-from ms_graspcorrect.detection_eval import pre_grasp_view
+from ms_graspcorrect.evaluation.detection import pre_grasp_view
 from ms_graspcorrect.envs import make_env
 from ms_graspcorrect.tasks import TASK_IDS
 

@@ -17,7 +17,7 @@ import numpy as np
 from ms_graspcorrect.baselines import GraspNoise
 from ms_graspcorrect.envs import make_env
 from ms_graspcorrect.goal import GoalComposer
-from ms_graspcorrect.goal_eval import CONFIGS, compose_case, ground_truth_case
+from ms_graspcorrect.evaluation.goal import CONFIGS, compose_case, ground_truth_case
 from ms_graspcorrect.tasks import TASK_IDS
 
 STAGES = ("checks", "inpaint", "background_motion", "object", "blend", "total")

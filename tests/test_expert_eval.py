@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from ms_graspcorrect import expert_eval
+from ms_graspcorrect.evaluation import expert as expert_eval
 from ms_graspcorrect.jsonl import read_results
 
 

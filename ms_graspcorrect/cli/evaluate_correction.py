@@ -16,7 +16,7 @@ from pathlib import Path
 
 import tyro
 
-from ms_graspcorrect import correction_eval
+from ms_graspcorrect.evaluation import correction as correction_eval
 from ms_graspcorrect.tasks import TASK_IDS
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import tyro
 
-from ms_graspcorrect import detection_eval
+from ms_graspcorrect.evaluation import detection as detection_eval
 from ms_graspcorrect.tasks import TASK_IDS
 
 

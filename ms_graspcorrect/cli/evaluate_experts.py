@@ -14,7 +14,7 @@ from pathlib import Path
 
 import tyro
 
-from ms_graspcorrect import expert_eval
+from ms_graspcorrect.evaluation import expert as expert_eval
 from ms_graspcorrect.envs import STOCK_TASK_IDS
 from ms_graspcorrect.tasks import TASK_IDS
 

@@ -13,7 +13,7 @@ from ms_graspcorrect.detection.detector import GraspDetector
 from ms_graspcorrect.detection.selectors import VLMSelector
 from ms_graspcorrect.detection.vlm import OpenAIChatVLM, VLMConfig
 from ms_graspcorrect.envs import make_env
-from ms_graspcorrect.goal_eval import hidden
+from ms_graspcorrect.evaluation.goal import hidden
 from tests.detection.chat_server import ChatServer
 
 

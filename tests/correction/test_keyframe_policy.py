@@ -9,7 +9,7 @@ import torch
 from ms_graspcorrect.baselines.keyframe_policy import KeyframeConfig, KeyframePolicy, collect_keyframes, train
 from ms_graspcorrect.baselines.policies import load_policy
 from ms_graspcorrect.correction import CorrectionConfig, GraspCorrect
-from ms_graspcorrect.correction_eval import run_episode
+from ms_graspcorrect.evaluation.correction import run_episode
 
 TASK = "StackBlocks-v1"
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from ms_graspcorrect import correction_eval
+from ms_graspcorrect.evaluation import correction as correction_eval
 from ms_graspcorrect.baselines.bc_policy import BCConfig, BCPolicy, collect_demos, train
 from ms_graspcorrect.baselines.policies import load_policy
 

@@ -7,7 +7,7 @@ import pytest
 
 from ms_graspcorrect.baselines import GraspNoise
 from ms_graspcorrect.detection.detector import DetectionConfig, GraspDetector
-from ms_graspcorrect.detection_eval import contact_errors, evaluate, pre_grasp_view, reference_contacts
+from ms_graspcorrect.evaluation.detection import contact_errors, evaluate, pre_grasp_view, reference_contacts
 
 
 @pytest.mark.parametrize("task", ["StackBlocks-v1", "StackCups-v1"])

@@ -9,7 +9,7 @@ import pytest
 
 from ms_graspcorrect.baselines import GraspNoise
 from ms_graspcorrect.goal import GoalComposer, GoalConfig, fit_similarity, goal_tcp_pose, mask_iou
-from ms_graspcorrect.goal_eval import compose_case, ground_truth_case, score
+from ms_graspcorrect.evaluation.goal import compose_case, ground_truth_case, score
 
 
 @pytest.fixture(scope="module")

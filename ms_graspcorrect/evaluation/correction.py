@@ -40,7 +40,7 @@ CONDITIONS = ("without", "with", "oracle")
 
 def hook_for(env, condition: str, checkpoint: str | None = None, log_dir: str | None = None) -> GraspCorrect | None:
     """The hook a condition wraps ``env`` in (``None`` for ``without``)."""
-    from ms_graspcorrect.detection_eval import ABLATIONS
+    from ms_graspcorrect.evaluation.detection import ABLATIONS
 
     if condition == "without":
         return None
