@@ -23,7 +23,7 @@ import numpy as np
 
 from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
 from ms_graspcorrect.correction import CorrectionConfig, GraspCorrect
-from ms_graspcorrect.correction.hook import SNAPSHOTS
+from ms_graspcorrect.correction.config import SNAPSHOTS
 from ms_graspcorrect.envs import make_env
 from ms_graspcorrect.tasks import TASK_IDS
 
@@ -59,7 +59,7 @@ def bookkeeping_ms(task: str, n: int = 300) -> dict[str, float]:
             f()
         return (time.perf_counter() - t0) / n * 1000
 
-    out = dict(step=per_call(lambda: env.step(hold)), trigger=per_call(lambda: trigger(env, hold)))
+    out = dict(step=per_call(lambda: env.step(hold)), trigger=per_call(lambda: trigger.closing_open_jaws(env, hold)))
     for mode in SNAPSHOTS:  # the hook's own snapshot call, per kind (no reset: nothing is rendered)
         out[mode] = per_call(GraspCorrect(env, CorrectionConfig(snapshot=mode))._take_snapshot)
     env.close()

@@ -24,7 +24,8 @@ import gymnasium as gym
 import torch
 from mani_skill.utils import common
 
-from .hook import CorrectionConfig, GraspCorrect
+from .config import CorrectionConfig
+from .hook import GraspCorrect
 
 
 class CPUSlot(gym.Wrapper):

@@ -9,7 +9,7 @@ import pytest
 
 from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
 from ms_graspcorrect.correction import CorrectionConfig, GraspCorrect, control_action
-from ms_graspcorrect.detection.detector import GraspDetector
+from ms_graspcorrect.detection.detector import DetectionConfig, GraspDetector
 from ms_graspcorrect.detection.selectors import VLMSelector
 from ms_graspcorrect.detection.vlm import OpenAIChatVLM, VLMConfig
 from ms_graspcorrect.envs import make_env
@@ -32,7 +32,7 @@ def run(env, hooked, seed, noise=GraspNoise(), extra_steps=30):
 
 def test_stock_task_end_to_end_with_logs_and_rerun(tmp_path):
     env = make_env("PickCube-v1", max_episode_steps=400)
-    cfg = CorrectionConfig(log_dir=str(tmp_path / "log"), rerun_path=str(tmp_path / "rec.rrd"))
+    cfg = CorrectionConfig(correction="proposal", log_dir=str(tmp_path / "log"), rerun_path=str(tmp_path / "rec.rrd"))
     hooked = GraspCorrect(env, cfg)
     records, info, tcps = run(env, hooked, seed=1)
     starts = [r for r in records if r["outcome"] == "pending"]
@@ -40,7 +40,7 @@ def test_stock_task_end_to_end_with_logs_and_rerun(tmp_path):
     assert len(starts) == 1 and len(done) == 1, records
     rec = done[0]
     assert rec["target"] == "cube" and rec["detection_ok"] and rec["goal_ok"]
-    assert set(rec["seconds"]) >= {"frames", "detection", "goal", "action", "plan", "total"}
+    assert set(rec["seconds"]) >= {"frames", "perception", "detection", "goal", "route", "action", "plan", "total"}
     # When the jaws close, the TCP stands at the corrected pose (within 1 cm).
     end = tcps[rec["step"] + rec["executed_steps"] - 1]
     assert np.linalg.norm(end[:3, 3] - np.asarray(rec["corrected_tcp"])[:3, 3]) < 0.01
@@ -93,30 +93,45 @@ def _assert_kept(env, hooked, seed, reason):
 
 def test_unreachable_pose_keeps_the_policy_grasp(state_env):
     env = state_env("StackBlocks-v1")
-    hooked = GraspCorrect(env, CorrectionConfig(max_shift=5.0, max_turn_deg=180.0), route=OffsetRoute(FAR))
+    hooked = GraspCorrect(env, CorrectionConfig(correction="proposal", max_shift=5.0, max_turn_deg=180.0), route=OffsetRoute(FAR))
     _assert_kept(env, hooked, seed=2, reason="unreachable")
 
 
 def test_too_far_a_correction_is_refused(state_env):
     env = state_env("StackBlocks-v1")
-    hooked = GraspCorrect(env, CorrectionConfig(), route=OffsetRoute(FAR))
+    hooked = GraspCorrect(env, CorrectionConfig(correction="proposal"), route=OffsetRoute(FAR))
     _assert_kept(env, hooked, seed=2, reason="too far")
 
 
 def test_a_correction_inside_the_dead_band_keeps_the_policy_grasp(state_env):
     env = state_env("StackBlocks-v1")
-    hooked = GraspCorrect(env, CorrectionConfig(), route=OffsetRoute(NEAR))
+    hooked = GraspCorrect(env, CorrectionConfig(correction="proposal"), route=OffsetRoute(NEAR))
     _assert_kept(env, hooked, seed=2, reason="already-stable")
     assert hooked.records[-1].shift_mm == pytest.approx(2.0, abs=0.1)
 
 
-def test_detection_failure_keeps_the_policy_grasp(state_env):
-    """The target is invisible to the cameras (its render body hidden): no mask, no detection."""
+def test_an_object_the_camera_cannot_see_is_left_to_the_policy(state_env):
+    """The target is invisible to the cameras (its render body hidden): the perception-only
+    trigger sees nothing between the jaws, so there is no grasp moment and the policy's grasp
+    goes ahead untouched."""
     env = state_env("StackBlocks-v1")
     hooked = GraspCorrect(env, CorrectionConfig())
     hooked.reset(seed=3)
     with hidden(env, [int(env.unwrapped.target_segmentation_id[0])]):
-        _assert_kept(env, hooked, seed=3, reason="detection failed")
+        records, _, tcps = run(env, hooked, seed=3)
+    assert records == [] and hooked.records == []
+    plain, grasp_step = _policy_trajectory(env, 3)
+    np.testing.assert_allclose(tcps[grasp_step + 4][:3, 3], plain, atol=2e-3)
+
+
+def test_detection_failure_keeps_the_policy_grasp(state_env):
+    """The detector finds no contacts on the target (PIVOT-style sampling over the whole image,
+    one round: the chosen points miss the block), so the route has no grasp and the policy's is
+    kept, with the reason."""
+    env = state_env("StackBlocks-v1")
+    blind = DetectionConfig(object_aware_sampling=False, rounds=1, num_candidates=4, top_n=1, sigma0=1.0)
+    hooked = GraspCorrect(env, CorrectionConfig(correction="proposal"), detector=GraspDetector(config=blind))
+    _assert_kept(env, hooked, seed=3, reason="detection failed")
 
 
 def test_vlm_timeout_over_budget_keeps_the_policy_grasp(state_env):
@@ -124,7 +139,8 @@ def test_vlm_timeout_over_budget_keeps_the_policy_grasp(state_env):
     with ChatServer() as server:
         server.script = [("sleep", 1.0)] * 20
         vlm = OpenAIChatVLM(VLMConfig(base_url=server.url, model="m", api_key="", timeout_s=0.2, max_retries=0))
-        hooked = GraspCorrect(env, CorrectionConfig(stage_budget_s=1.0), detector=GraspDetector(selector=VLMSelector(vlm)))
+        hooked = GraspCorrect(env, CorrectionConfig(correction="proposal", stage_budget_s=1.0),
+                              detector=GraspDetector(selector=VLMSelector(vlm)))
         _assert_kept(env, hooked, seed=2, reason="time budget")
         assert len(server.requests) >= 1
 

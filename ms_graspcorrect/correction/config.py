@@ -1,0 +1,95 @@
+"""The hook's settings (:class:`CorrectionConfig`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ms_graspcorrect.cameras import PRE_GRASP_WINDOW
+
+SNAPSHOTS = ("physx", "full", "robot")
+CORRECTIONS = ("minimal", "proposal")
+
+
+@dataclass(frozen=True)
+class CorrectionConfig:
+    """How the hook triggers, decides, bounds and executes a correction.
+
+    Attributes:
+        correction: ``minimal`` (default): keep a stable policy grasp, else the nearest stable
+            grasp (:mod:`.grasp_choice`); ``proposal``: always go to the route's grasp (the first
+            round's behaviour, for comparison).
+        grasp_prior: the task's grasp prior (:mod:`.grasp_prior`): ``"auto"`` (default: the
+            packaged prior of the env's task, if there is one), a JSON path, a ``GraspPrior`` or
+            ``None`` (the stability model alone).
+        route: ``geometric`` (default; no weights), ``gcbc`` (needs ``checkpoint``) or ``oracle``.
+        checkpoint: GCBC checkpoint path for ``route="gcbc"``.
+        grasp_depth: for the geometric route, ``contacts`` (default: the detector's depth) or
+            ``policy`` (keep the policy's depth along the approach axis when within 1 cm of the
+            contacts').
+        detect: run the detection stage when the policy's grasp is corrected (its contacts are
+            one more candidate); the ``proposal`` correction and the GCBC route always detect.
+        blocking: run the whole correction inside the ``step`` call that triggered it (sub-steps
+            of the env) and return the observation after the re-grasp; any policy loop then works
+            unchanged. Otherwise the correction takes the next steps and ``correcting`` is true.
+        window: W, steps between the pre-grasp frame and t(g) (the paper: 10).
+        close_below: a gripper command below this is "close" (ManiSkill's Panda: -1 closed, +1 open).
+        open_above: the jaws count as open when each finger joint is above this (m; max 0.04).
+        min_pixels: hand-camera pixels of a movable object between the jaws that make a grasp moment.
+        max_shift: a corrected TCP further than this (m) from the policy's is refused.
+        max_turn_deg: a corrected TCP turned further than this about any axis is refused.
+        min_shift, min_turn_deg: a corrected TCP closer than both of these to the policy's is not
+            worth a re-grasp: the policy's grasp is kept, as ``already-stable`` (the gate's
+            special case for grasps the model would nudge by less).
+        stage_budget_s: a correction whose stages took longer (local compute and VLM time
+            together) is abandoned.
+        back_off: how far (m) the open hand rises along the approach axis before re-approaching.
+        descend_steps, settle_steps, close_steps: control steps of the final descent, of holding
+            still before closing, and of closing.
+        snapshot: what the ring keeps each step for the pre-grasp frame. ``physx`` (default): the
+            CPU physics system's packed state (``PhysxCpuSystem.pack``, a few us a step), the whole
+            scene exactly; on the GPU backend, which cannot pack, it falls back to ``full``.
+            ``full``: ManiSkill's ``get_state_dict``. ``robot``: the joint positions only; o_t(g)-W
+            is then rendered with the arm where it was and the objects where they are at t(g).
+        compose_goal: compose the goal image even when the route does not need it (for the record).
+        max_corrections: per env and episode.
+        log_dir: write corrections.jsonl and the stage images here.
+        rerun_path: also write a rerun recording (.rrd) here.
+    """
+
+    correction: str = "minimal"
+    grasp_prior: object = "auto"
+    route: str = "geometric"
+    checkpoint: str | None = None
+    grasp_depth: str = "contacts"
+    detect: bool = True
+    blocking: bool = False
+    window: int = PRE_GRASP_WINDOW
+    close_below: float = 0.0
+    open_above: float = 0.015
+    min_pixels: int = 12
+    max_shift: float = 0.06
+    max_turn_deg: float = 60.0
+    min_shift: float = 0.005
+    min_turn_deg: float = 5.0
+    stage_budget_s: float = 60.0
+    back_off: float = 0.05
+    descend_steps: int = 10
+    settle_steps: int = 3
+    close_steps: int = 8
+    snapshot: str = "physx"
+    compose_goal: bool = True
+    max_corrections: int = 1
+    log_dir: str | None = None
+    rerun_path: str | None = None
+
+    def __post_init__(self):
+        if self.window < 1:
+            raise ValueError(f"window must be >= 1; got {self.window}")
+        if self.snapshot not in SNAPSHOTS:
+            raise ValueError(f"snapshot must be one of {', '.join(SNAPSHOTS)}; got {self.snapshot!r}")
+        if self.correction not in CORRECTIONS:
+            raise ValueError(f"correction must be one of {', '.join(CORRECTIONS)}; got {self.correction!r}")
+        if self.max_shift <= 0 or self.max_turn_deg <= 0 or self.stage_budget_s <= 0:
+            raise ValueError("max_shift, max_turn_deg and stage_budget_s must be > 0")
+        if not (0 <= self.min_shift < self.max_shift and 0 <= self.min_turn_deg < self.max_turn_deg):
+            raise ValueError("need 0 <= min_shift < max_shift and 0 <= min_turn_deg < max_turn_deg")

@@ -1,0 +1,126 @@
+"""Grasps from demonstrations in ManiSkill's own trajectory format, for fitting a grasp prior.
+
+:func:`record_demonstrations` runs a policy under ManiSkill's ``RecordEpisode`` wrapper (the
+``.h5`` + ``.json`` pair that ``mani_skill.trajectory.replay_trajectory`` reads, with the env
+states). :func:`trajectory_grasps` reads such a pair (recorded here or anywhere else, e.g. by
+ManiSkill's motion-planning solutions) and, for each episode, finds the grasp moment (the first
+step whose action closes the open jaws around a movable object, as the hook's trigger sees it),
+restores the state W steps earlier, renders the hand camera and returns the object as that view
+sees it with the TCP at the grasp: exactly what the hook sees at its own grasp moments.
+
+Trajectories recorded with ``robot_uids="panda"`` replay into the ``panda_wristcam`` env (the same
+joints): the articulation's state is renamed.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ms_graspcorrect.cameras import PRE_GRASP_WINDOW, capture
+from ms_graspcorrect.detection.geometry import ObjectView
+from ms_graspcorrect.grasp_moment import HAND_CAMERA, robot_segmentation_ids
+
+from .stability import ObjectModel
+from .target import grasp_target
+from .trigger import GraspTrigger
+
+
+def record_demonstrations(task: str, policy_spec: str, seeds, out: str | Path, max_steps: int = 300,
+                          only_success: bool = True, progress: bool = True) -> Path:
+    """Run ``policy_spec`` (see :func:`ms_graspcorrect.baselines.policies.load_policy`) for
+    ``seeds`` under ``RecordEpisode`` into ``<out>/<task>.h5``; failed episodes are dropped when
+    ``only_success``. Returns the .h5 path."""
+    from mani_skill.utils.wrappers.record import RecordEpisode
+    from tqdm import tqdm
+
+    from ms_graspcorrect.baselines.policies import load_policy
+    from ms_graspcorrect.envs import make_env
+
+    out = Path(out)
+    env = make_env(task, max_episode_steps=max_steps)
+    rec = RecordEpisode(env, str(out), trajectory_name=task, save_video=False, save_on_reset=False,
+                        source_type="ms-graspcorrect", source_desc=f"policy {policy_spec}")
+    policy = load_policy(policy_spec, env, task)
+    for seed in tqdm(list(seeds), desc=f"demonstrations {task}", disable=not progress):
+        obs, _ = rec.reset(seed=int(seed))
+        policy.reset(int(seed))
+        info = {}
+        for _ in range(max_steps):
+            obs, _, _, _, info = rec.step(policy.act(obs))
+            if getattr(policy, "done", False):
+                break
+        if bool(info["success"][0]) or not only_success:
+            rec.flush_trajectory(ignore_empty_transition=True)
+        else:
+            rec.flush_trajectory(save=False)
+    rec.close()
+    return out / f"{task}.h5"
+
+
+def _rename_robot(state: dict, u) -> dict:
+    arts = state.get("articulations", {})
+    robot = u.agent.robot.name
+    if robot not in arts:
+        other = [k for k in arts if k.startswith("panda")]
+        if other:
+            arts = dict(arts)
+            arts[robot] = arts.pop(other[0])
+            state = dict(state, articulations=arts)
+    return state
+
+
+def trajectory_grasps(h5_path: str | Path, env, window: int = PRE_GRASP_WINDOW,
+                      max_episodes: int | None = None) -> list[tuple[ObjectModel, np.ndarray, dict]]:
+    """(object model from the pre-grasp view, TCP (4, 4) at the grasp, episode info) per episode
+    of a ManiSkill trajectory file whose grasp moment could be found; ``env`` must be the task's
+    env with the hand camera (``make_env``)."""
+    import h5py
+    from mani_skill.trajectory.utils import dict_to_list_of_dicts
+
+    h5_path = Path(h5_path)
+    meta = json.loads(h5_path.with_suffix(".json").read_text())
+    trigger = GraspTrigger()
+    u = env.unwrapped
+    out = []
+    with h5py.File(h5_path, "r") as f:
+        for ep in meta["episodes"][:max_episodes]:
+            traj = f[f"traj_{ep['episode_id']}"]
+            actions = np.asarray(traj["actions"])
+            states = dict_to_list_of_dicts(_read_group(traj["env_states"]))
+            reset_kwargs = dict(ep.get("reset_kwargs") or {})
+            reset_kwargs.setdefault("seed", ep.get("episode_seed"))
+            env.reset(**reset_kwargs)  # rebuilds what the seed randomises at reset (sizes, colours)
+            for t in np.nonzero(actions[:, -1] < trigger.config.close_below)[0]:
+                u.set_state_dict(_rename_robot(states[t], u))
+                if not trigger.closing_open_jaws(env, _torch(actions[t][None])).any():
+                    continue
+                frame = capture(env, [HAND_CAMERA])[HAND_CAMERA]
+                between = trigger.between_jaws(env, frame, 0)
+                if not between:
+                    continue
+                seg, _, _ = grasp_target(u, 0, between)
+                tcp = u.agent.tcp.pose.to_transformation_matrix()[0].cpu().numpy().astype(np.float64)
+                u.set_state_dict(_rename_robot(states[max(t - window, 0)], u))
+                pre = capture(env, [HAND_CAMERA])[HAND_CAMERA][0]
+                mask = pre.segmentation[0] == seg
+                if mask.sum() >= 12:
+                    robot = np.isin(pre.segmentation[0], robot_segmentation_ids(env))
+                    out.append((ObjectModel.from_view(ObjectView.from_frame(pre, mask), occluder=robot, layer_z=tcp[2, 3] - 0.0095), tcp,
+                                dict(episode_id=ep["episode_id"], step=int(t))))
+                break
+    return out
+
+
+def _read_group(g) -> dict:
+    import h5py
+
+    return {k: (_read_group(v) if isinstance(v, h5py.Group) else np.asarray(v)) for k, v in g.items()}
+
+
+def _torch(a):
+    import torch
+
+    return torch.as_tensor(a, dtype=torch.float32)

@@ -1,0 +1,197 @@
+"""Keep or correct, and if correct, the smallest correction: the gate and the minimal grasp.
+
+:func:`choose_grasp` first scores the policy's own grasp (its TCP at t(g), as the jaws' rays on
+the object of the pre-grasp view) with the stability model (:mod:`.stability`) and, when there is
+one, the task's grasp prior (:mod:`.grasp_prior`). A stable grasp that the prior accepts is kept
+(``policy-grasp-stable``).
+
+Otherwise it searches grasps near the policy's: turns about the approach axis (a 10 deg grid up
+to 40 deg, plus the exact turns that square the jaws with the object's axes or put them at the
+prior's yaw), and for each turn shifts on a 7.5 mm grid (and around the prior's median offsets,
+however far those are) in the hand's plane (30 mm each way), refined on
+a 2.5 mm grid around the three best. Among the stable ones the
+prior accepts it takes the nearest to the policy's grasp, by
+
+    cost = |shift across the closing line| / 5 mm + |shift along it| / 15 mm + |turn| / 10 deg
+
+so a correction moves the grasp where it matters least: along the closing axis (the closing
+jaws centre the object that way anyway) before across it, and by a small turn before a large one.
+A grasp that is unstable only because it is too shallow is also lowered to the detector's depth
+(12 mm below the object's top, 15 mm above the support at least). Proposals from elsewhere (the
+detector's contacts, a GCBC action) are scored the same way and compete on the same cost, or,
+with ``prefer_proposal`` (a VLM chose them), win whenever they are stable and accepted.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .grasp_prior import GraspPrior, ObjectFrame, grasp_features
+from .stability import ObjectModel, StabilityConfig, assess
+
+
+@dataclass(frozen=True)
+class ChoiceConfig:
+    reach: float = 0.03  # m, the search's reach in the hand's plane, each way
+    coarse_step: float = 0.0075
+    fine_step: float = 0.0025
+    yaw_reach_deg: float = 40.0
+    yaw_step_deg: float = 10.0
+    across_scale: float = 0.005  # m per unit of cost
+    along_scale: float = 0.015
+    turn_scale_deg: float = 10.0
+    regrasp_depth: float = 0.012  # below the object's top, when the policy's grasp is too shallow
+    min_contact_height: float = 0.015
+    margin: float = 0.6  # a corrected grasp must pass with the cone, lever and prior tolerances times this
+
+
+@dataclass
+class GraspChoice:
+    keep: bool
+    reason: str
+    pose: np.ndarray | None = None  # (4, 4) world, when not kept
+    policy: dict = field(default_factory=dict)  # the policy grasp's assessment and prior verdict
+    chosen: dict = field(default_factory=dict)  # the chosen grasp's assessment, cost, source
+    candidates: int = 0
+
+
+def rotate_about_approach(pose: np.ndarray, deg: np.ndarray) -> np.ndarray:
+    """(K, 4, 4): ``pose`` turned about its own approach (z) axis by each angle."""
+    a = np.radians(np.asarray(deg, dtype=np.float64))
+    rz = np.zeros((len(a), 3, 3))
+    rz[:, 0, 0], rz[:, 0, 1], rz[:, 1, 0], rz[:, 1, 1], rz[:, 2, 2] = np.cos(a), -np.sin(a), np.sin(a), np.cos(a), 1
+    out = np.repeat(pose[None], len(a), 0)
+    out[:, :3, :3] = pose[:3, :3] @ rz
+    return out
+
+
+def _cost(policy: np.ndarray, poses: np.ndarray, c: ChoiceConfig) -> np.ndarray:
+    d = poses[:, :3, 3] - policy[:3, 3]
+    across, along = np.abs(d @ policy[:3, 0]), np.abs(d @ policy[:3, 1])
+    cos = np.clip((np.einsum("kij,ij->k", poses[:, :3, :3], policy[:3, :3]) - 1) / 2, -1, 1)
+    turn = np.degrees(np.arccos(cos))
+    return across / c.across_scale + along / c.along_scale + turn / c.turn_scale_deg
+
+
+def _verdict(model, frame, prior, poses, half_span, sc, margin: float = 1.0):
+    """Stability and prior verdicts; ``margin < 1`` tightens the friction cone, the lever, the
+    patch and the prior's tolerances (for a correction's target: well inside, not on the edge)."""
+    if margin != 1.0:
+        sc = replace(sc, friction=sc.friction * margin, max_lever=sc.max_lever * margin,
+                     min_patch=1 - (1 - sc.min_patch) * margin)
+    a = assess(model, poses, half_span, sc)
+    ok = a.stable.copy()
+    prior_ok = np.ones(len(poses), bool)
+    if prior is not None:
+        prior_ok = prior.accepts(grasp_features(frame, model, poses), frame, model.complete, scale=margin)
+        ok &= prior_ok
+    return a, prior_ok, ok
+
+
+def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, prior: GraspPrior | None = None,
+                 proposals=None, prefer_proposal: bool = False,
+                 stability: StabilityConfig | None = None, config: ChoiceConfig | None = None) -> GraspChoice:
+    """Keep the policy's grasp or pick the nearest stable one (see the module docstring).
+
+    ``proposals``: a list of (source, (4, 4) pose), or a callable returning one, called only when
+    the policy's grasp is not kept (so that a detection stage runs only then)."""
+    c, sc = config or ChoiceConfig(), stability or StabilityConfig()
+    frame = ObjectFrame.from_model(model)
+    policy_tcp = np.asarray(policy_tcp, dtype=np.float64)
+    a, prior_ok, ok = _verdict(model, frame, prior, policy_tcp[None], half_span, sc)
+    feats = {k: round(float(v[0]), 3) for k, v in grasp_features(frame, model, policy_tcp[None]).items()}
+    policy = dict(a.summary(0), prior_ok=bool(prior_ok[0]), features=feats,
+                  object=dict(extents_mm=(frame.extents * 1000).round(1).tolist(), period_deg=frame.period_deg,
+                              polarity=frame.polarity, complete=model.complete))
+    if ok[0]:
+        return GraspChoice(True, "policy-grasp-stable", policy=policy)
+    why = a.reason[0] or "outside the task's grasp prior"
+
+    base = policy_tcp.copy()
+    if a.reason[0] == "too-shallow" or not (a.overlap[0] >= sc.min_overlap):
+        top = float(np.percentile(model.points[:, 2], 95))
+        base[2, 3] = max(top - c.regrasp_depth, sc.support_z + c.min_contact_height)
+    yaws = np.arange(-c.yaw_reach_deg, c.yaw_reach_deg + 1e-6, c.yaw_step_deg)
+    yaws = np.unique(np.r_[yaws, _aligning_turns(frame, model, policy_tcp, prior, c.yaw_reach_deg)])
+    coarse = np.arange(-c.reach, c.reach + 1e-9, c.coarse_step)
+    turned = rotate_about_approach(base, yaws)
+    cands = _shifted(turned, coarse)
+    if prior is not None and model.complete:  # also where the prior says, however far
+        cands = np.concatenate([cands, _shifted(_at_prior(turned, frame, model, prior), np.array([-c.coarse_step, 0.0, c.coarse_step]))])
+    av, _, okv = _verdict(model, frame, prior, cands, half_span, sc, c.margin)
+    cost = _cost(policy_tcp, cands, c)
+    best = None
+    if okv.any():
+        # Refine around the three cheapest coarse grasps on the fine grid.
+        order = np.argsort(np.where(okv, cost, np.inf))[:3]
+        fine = np.arange(-c.coarse_step, c.coarse_step + 1e-9, c.fine_step)
+        refined = np.concatenate([_shifted(cands[i][None], fine) for i in order if okv[i]])
+        ar, _, okr = _verdict(model, frame, prior, refined, half_span, sc, c.margin)
+        costr = np.where(okr, _cost(policy_tcp, refined, c), np.inf)
+        k = int(np.argmin(costr))
+        best = ("minimal", refined[k], float(costr[k]), ar.summary(k))
+    n_cands = len(cands) + (len(refined) if best else 0)
+
+    if callable(proposals):
+        proposals = proposals()
+    for name, pose in proposals or []:
+        pose = np.asarray(pose, dtype=np.float64)
+        ap, _, okp = _verdict(model, frame, prior, pose[None], half_span, sc, c.margin)
+        n_cands += 1
+        if not okp[0]:
+            continue
+        pc = float(_cost(policy_tcp, pose[None], c)[0])
+        if prefer_proposal or best is None or pc < best[2]:
+            best = (name, pose, pc, ap.summary(0))
+            if prefer_proposal:
+                break
+    if best is None:
+        return GraspChoice(True, f"no-stable-grasp-found (policy grasp: {why})", policy=policy, candidates=n_cands)
+    name, pose, cost_, summ = best
+    return GraspChoice(False, f"policy grasp {why}", pose=pose, policy=policy,
+                       chosen=dict(summ, source=name, cost=round(cost_, 2)), candidates=n_cands)
+
+
+def _shifted(poses: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Each pose shifted on the grid ``offsets`` x ``offsets`` in its own x-y plane."""
+    dx, dy = np.meshgrid(offsets, offsets, indexing="ij")
+    dx, dy = dx.ravel(), dy.ravel()
+    out = np.repeat(poses, len(dx), 0)
+    shift = (poses[:, None, :3, 0] * dx[None, :, None] + poses[:, None, :3, 1] * dy[None, :, None]).reshape(-1, 3)
+    out[:, :3, 3] += shift
+    return out
+
+
+def _at_prior(poses: np.ndarray, frame: ObjectFrame, model: ObjectModel, prior: GraspPrior) -> np.ndarray:
+    """Each pose moved (in the hand's plane) to the prior's median offsets from the object's centre."""
+    y = poses[:, :2, 1] / np.maximum(np.linalg.norm(poses[:, :2, 1], axis=1, keepdims=True), 1e-9)
+    x = np.stack([-y[:, 1], y[:, 0]], -1)
+    sign = np.sign(x @ frame.major + 1e-12) if (prior.signed and frame.polarity) else 1.0
+    d = x * (prior.across[0] * frame.half_extent(x, model) * sign)[:, None]
+    d += y * (prior.along[0] * frame.half_extent(y, model))[:, None]
+    out = poses.copy()
+    out[:, :2, 3] = frame.center + d
+    return out
+
+
+def _aligning_turns(frame: ObjectFrame, model: ObjectModel, tcp: np.ndarray, prior: GraspPrior | None,
+                    reach: float) -> np.ndarray:
+    """Turns about the approach that put the closing axis at the prior's yaw, or square with the
+    object's axes (within ``reach``)."""
+    if frame.period_deg is None:
+        return np.zeros(0)
+    yaw = float(grasp_features(frame, model, tcp[None])["yaw"][0])
+    period = min(frame.period_deg, 180.0)
+    targets = [prior.yaw[0]] if prior is not None and prior.yaw is not None else list(np.arange(0, period, 90.0))
+    # The turn sign: rotating the pose about its approach axis turns the closing axis by -deg when
+    # the approach points down (z into the table), +deg when it points up.
+    sign = -1.0 if tcp[2, 2] < 0 else 1.0
+    out = []
+    for t in targets:
+        d = float(np.mod(t - yaw + period / 2, period) - period / 2)
+        for dd in (d, d - period, d + period):
+            if abs(dd) <= reach:
+                out.append(sign * dd)
+    return np.asarray(out)

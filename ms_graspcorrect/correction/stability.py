@@ -1,0 +1,255 @@
+"""The grasp stability model: would a parallel-jaw grasp hold the object seen in one view?
+
+It is computed from one hand-camera frame alone (depth, the target's mask, the camera's pose; the
+RGB only for the object's polarity in :mod:`.grasp_prior`): the target's pixels are
+back-projected into the world (:class:`ObjectModel`) and expressed in each candidate TCP frame
+(x: across the fingers' width, y: the closing axis, z: the approach). The *jaw slab* is the set
+of object points the closing pads sweep: ``|x| <= pad half-width``, ``|y| <=`` the jaws' present
+half-span, and not below the fingertips. A grasp is **stable** when all of these hold (the record
+names the first that fails):
+
+1. ``nothing-between-jaws``: at least ``min_points`` object points lie in the slab;
+2. ``too-wide``: the contacts' width along y (outermost slab points) fits the jaws' span less a
+   margin;
+3. ``not-antipodal``: each jaw's contact face, fitted as a line y(x) through the slab's extreme
+   points across the pad, is turned from the pad by at most the friction cone's half-angle
+   atan(mu) (mu = 0.3: SAPIEN's default friction, 16.7 deg). Past it the object slides and turns
+   in the closing hand, so it ends up in the hand crooked;
+4. ``patch-off-object``: each pad's width is covered by the object over at least ``min_patch``
+   (the contact patch is on the object, not past its end or its corner);
+5. ``too-shallow``: the pads overlap the object's height (top from the view, bottom at the
+   support) by at least ``min_overlap``, and the fingertips stay above the support;
+6. ``off-centre-torque``: the visible centroid is within ``max_lever`` of the object's half-extent
+   from the closing line, so that gravity's torque about that line stays small (ManiSkill's
+   peg solution grasps at 0.5 of the half-length; a grasp past 0.8 of it swings). Checked only
+   when the view is complete (the object neither runs out of the image nor behind the hand):
+   a cut-off view's centroid is not the object's.
+
+Everything is vectorised over candidate poses, so :mod:`.grasp_choice` can score hundreds of
+them in a few milliseconds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ms_graspcorrect.detection.geometry import ObjectView
+
+REASONS = ("nothing-between-jaws", "too-wide", "not-antipodal", "patch-off-object", "too-shallow",
+           "off-centre-torque")
+
+
+@dataclass(frozen=True)
+class StabilityConfig:
+    """The model's constants (Panda hand; SAPIEN's default friction).
+
+    Attributes:
+        pad_half_width: half the finger pad's width along x (m).
+        pad_half_length: half the pad's length along the approach (m); the pads' centre is the TCP.
+        friction: Coulomb friction coefficient of pad and object; the cone is atan(friction).
+        min_points: object points needed in the jaw slab.
+        width_margin: the contacts' width must be this much (m) below the jaws' span.
+        min_patch: share of each pad's width the object must cover.
+        min_overlap: how much (m) of the pad's length must overlap the object's height.
+        max_lever: the visible centroid's distance from the closing line over the object's
+            half-extent along x.
+        bins: bins across the pad's width for the face fit and the patch.
+        support_z: world height of the support surface (the table: 0).
+        min_tcp_height: the TCP's least height above the support along the approach (m): the
+            fingertips reach about a pad half-length below it.
+    """
+
+    pad_half_width: float = 0.009
+    pad_half_length: float = 0.0095
+    friction: float = 0.3
+    min_points: int = 8
+    width_margin: float = 0.003
+    min_patch: float = 0.5
+    min_overlap: float = 0.006
+    max_lever: float = 0.8
+    bins: int = 8
+    support_z: float = 0.0
+    min_tcp_height: float = 0.008
+
+    @property
+    def cone_deg(self) -> float:
+        return math.degrees(math.atan(self.friction))
+
+
+@dataclass
+class ObjectModel:
+    """The target as one view sees it: world points with their colours; the boundary's points
+    carry the outline's local direction in the horizontal plane."""
+
+    points: np.ndarray  # (N, 3) world
+    colors: np.ndarray  # (N, 3) float 0-255
+    centroid: np.ndarray  # (3,) of all the mask's points
+    edge: np.ndarray  # (N,) bool: on the mask's boundary
+    tangent: np.ndarray  # (N, 2) unit outline direction (world xy) at boundary points
+    straight: np.ndarray  # (N,) bool: the outline is a straight face there (not a corner)
+    complete: bool = True  # the whole object is in view: its mask touches neither the image's border nor an occluder
+
+    @classmethod
+    def from_view(cls, view: ObjectView, occluder: np.ndarray | None = None, layer_z: float = 0.005,
+                  max_interior: int = 200, face_radius: float = 0.006) -> ObjectModel:
+        """The object's *layer* the jaws can reach: its mask's pixels whose 3D point lies above
+        ``layer_z`` (the fingertips' height; below it, edge pixels mixed with the support and
+        a cup's inner bottom drop out). The layer's boundary pixels, at full resolution, decide
+        where the jaws touch (a cup's inner rim is one of them); up to ``max_interior`` of its
+        other pixels give the height. Each boundary point's outline direction is the principal
+        axis of the boundary points within ``face_radius`` of it (seen along the vertical); where
+        the two axes are of similar size the outline turns there (a corner). ``occluder``:
+        (H, W) bool pixels of what may hide the object (the robot's links); a mask touching them
+        (in front of the object) or the image's border is incomplete, and its extents say
+        nothing of the object's."""
+        import cv2
+
+        mask = view.mask & (view.depth > 0)
+        if int(mask.sum()) == 0:
+            raise ValueError("the target's mask has no pixel with depth: nothing to model")
+        ys, xs = np.nonzero(mask)
+        pts_all = view.backproject(np.stack([xs, ys], -1).astype(np.float64), view.depth[ys, xs])
+        centroid = pts_all.mean(0)
+        layer = np.zeros_like(mask)
+        layer[ys, xs] = pts_all[:, 2] >= layer_z
+        if not layer.any():
+            layer = mask
+        l8 = layer.astype(np.uint8)
+        edge_px = layer & ~cv2.erode(l8, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE).astype(bool)
+        index = -np.ones(mask.shape, int)
+        index[ys, xs] = np.arange(len(xs))
+        e_idx = index[edge_px]
+        i_idx = index[layer & ~edge_px]
+        if len(i_idx) > max_interior:
+            i_idx = i_idx[np.linspace(0, len(i_idx) - 1, max_interior).astype(int)]
+        sel = np.r_[e_idx, i_idx]
+        pts = pts_all[sel]
+        edge = np.zeros(len(sel), bool)
+        edge[: len(e_idx)] = True
+        tangent, straight = np.zeros((len(pts), 2)), np.zeros(len(pts), bool)
+        e = pts[edge, :2]
+        if len(e) >= 3:
+            near = ((e[:, None] - e[None]) ** 2).sum(-1) <= face_radius ** 2
+            w = near.astype(np.float64)
+            cnt = w.sum(1)
+            mu = (w @ e) / cnt[:, None]
+            dc = e[None] - mu[:, None]  # (M, M, 2) every point about each neighbourhood's mean
+            cov = np.einsum("ij,ijk,ijl->ikl", w, dc, dc) / cnt[:, None, None]
+            vals, vecs = np.linalg.eigh(cov)
+            tangent[edge] = vecs[:, :, 1]
+            straight[edge] = (vals[:, 0] <= 0.2 * np.maximum(vals[:, 1], 1e-12)) & (cnt >= 3)
+        m8 = mask.astype(np.uint8)
+        ring = cv2.dilate(m8, np.ones((3, 3), np.uint8)).astype(bool) & ~mask
+        border = mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any()
+        # Hidden: an occluder next to the mask and in front of the object there.
+        near_depth = float(np.percentile(view.depth[mask], 5))
+        hidden = occluder is not None and bool((ring & occluder & (view.depth > 0) & (view.depth < near_depth - 0.005)).any())
+        ys, xs = ys[sel], xs[sel]
+        return cls(pts, view.rgb[ys, xs].astype(np.float64), centroid, edge, tangent, straight,
+                   complete=not (border or hidden))
+
+
+@dataclass
+class Assessment:
+    """Per candidate pose: stable or not, the first failing criterion, and the measured features."""
+
+    stable: np.ndarray  # (K,) bool
+    reason: list  # (K,) "" when stable, else one of REASONS
+    width: np.ndarray  # (K,) m
+    face_deg: np.ndarray  # (K,) worse jaw's face turn
+    patch: np.ndarray  # (K,) worse jaw's covered share of the pad
+    overlap: np.ndarray  # (K,) m
+    lever: np.ndarray  # (K,) centroid distance from the closing line / half-extent along x
+    points: np.ndarray  # (K,) slab points
+
+    def summary(self, k: int = 0) -> dict:
+        """The features of candidate ``k`` for a record."""
+        return dict(stable=bool(self.stable[k]), reason=self.reason[k], width_mm=round(float(self.width[k]) * 1000, 1),
+                    face_deg=round(float(self.face_deg[k]), 1), patch=round(float(self.patch[k]), 2),
+                    overlap_mm=round(float(self.overlap[k]) * 1000, 1), lever=round(float(self.lever[k]), 2),
+                    slab_points=int(self.points[k]))
+
+
+def assess(model: ObjectModel, poses: np.ndarray, half_span: float,
+           config: StabilityConfig | None = None) -> Assessment:
+    """Score TCP ``poses`` (K, 4, 4), world, for jaws open to ``half_span`` (m, each side)."""
+    c = config or StabilityConfig()
+    poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+    rot, pos = poses[:, :3, :3], poses[:, :3, 3]
+    # (K, N, 3) object points in each TCP frame (float32: the search scores ~1000 poses at once).
+    pts = model.points.astype(np.float32)
+    q = np.einsum("knj,kji->kni", pts[None] - pos[:, None].astype(np.float32), rot.astype(np.float32))
+    qx, qy, qz = q[..., 0], q[..., 1], q[..., 2]
+    # Boundary points count at any height (the layer's outline stands for the face above it);
+    # interior points only above the fingertips.
+    slab = (np.abs(qx) <= c.pad_half_width) & (np.abs(qy) <= half_span) & ((qz <= c.pad_half_length) | model.edge[None])
+    n = slab.sum(1)
+    inf = np.inf
+    # The jaws' first touches: the outline's (boundary points') extremes in the slab; the
+    # interior points only count for the height (a side face's pixels can stray past the outline).
+    edge_slab = slab & model.edge[None]
+    y_lo = np.where(edge_slab, qy, inf).min(1)
+    y_hi = np.where(edge_slab, qy, -inf).max(1)
+    n = np.where(edge_slab.any(1), n, 0)
+    width = np.where(n > 0, y_hi - y_lo, 0.0)
+
+    # Each jaw's face: the extreme y per bin across the pad, a line fitted through them.
+    edges = np.linspace(-c.pad_half_width, c.pad_half_width, c.bins + 1)
+    lo_b = np.full((len(poses), c.bins), inf)
+    hi_b = np.full((len(poses), c.bins), -inf)
+    lo_i = np.zeros((len(poses), c.bins), int)
+    hi_i = np.zeros((len(poses), c.bins), int)
+    for j in range(c.bins):
+        inb = edge_slab & (qx >= edges[j]) & (qx <= edges[j + 1])
+        lo_v, hi_v = np.where(inb, qy, inf), np.where(inb, qy, -inf)
+        lo_i[:, j], hi_i[:, j] = lo_v.argmin(1), hi_v.argmax(1)
+        lo_b[:, j], hi_b[:, j] = lo_v.min(1), hi_v.max(1)
+    occupied = np.isfinite(lo_b)
+    lo_b, hi_b = np.where(occupied, lo_b, 0.0), np.where(occupied, hi_b, 0.0)
+    # The bins the pad touches: their extreme lies within what a face inside the friction cone
+    # could reach across the pad (plus 2 mm of pixel noise) from the first contact. The others
+    # hang past the object's end or corner.
+    reach = 2 * c.pad_half_width * math.tan(math.radians(c.cone_deg)) + 0.002
+    face_lo = occupied & (lo_b - y_lo[:, None] <= reach)
+    face_hi = occupied & (y_hi[:, None] - hi_b <= reach)
+    # The face's turn where each jaw touches: the median, over the touching bins, of the
+    # outline's direction at each bin's first-touch point against the pad's direction (the
+    # TCP's x), seen along the vertical; bins whose first touch is a corner are left out, and a
+    # jaw that touches corners only counts as 45 deg.
+    x_dir = rot[:, :2, 0].astype(np.float64)
+    x_dir /= np.maximum(np.linalg.norm(x_dir, axis=1, keepdims=True), 1e-9)
+    face_deg = np.zeros(len(poses))
+    for idx, use in ((lo_i, face_lo), (hi_i, face_hi)):
+        t = model.tangent[idx]  # (K, bins, 2)
+        ang = np.degrees(np.arccos(np.clip(np.abs((t * x_dir[:, None]).sum(-1)), 0, 1)))
+        flat = use & model.straight[idx]
+        nf = flat.sum(1)
+        med = np.sort(np.where(flat, ang, np.inf), axis=1)[np.arange(len(poses)), np.maximum(nf - 1, 0) // 2]
+        face_deg = np.maximum(face_deg, np.where(nf > 0, med, np.where(use.any(1), 45.0, 90.0)))
+    patch = np.minimum(face_lo.sum(1), face_hi.sum(1)) / c.bins
+
+    # Height overlap of the pads with the object, along the approach.
+    tip = c.pad_half_length
+    top = np.where(slab, qz, inf).min(1)  # the highest slab point (the approach points down)
+    down = -rot[:, 2, 2]  # how vertical the approach is
+    support_q = np.where(down > 0.5, (pos[:, 2] - c.support_z) / np.maximum(down, 1e-6), inf)
+    overlap = np.minimum(tip, support_q) - np.maximum(-tip, top)
+    overlap = np.where(n > 0, overlap, 0.0)
+    tips_clear = support_q >= c.min_tcp_height
+
+    # Lever: the visible centroid's distance from the closing line, over the object's half-extent along x.
+    cq = np.einsum("kj,kji->ki", model.centroid[None] - pos, rot)
+    half_x = np.maximum((qx.max(1) - qx.min(1)) / 2, 1e-3)
+    lever = np.abs(cq[:, 0]) / half_x
+
+    checks = [n >= c.min_points, width <= 2 * half_span - c.width_margin, face_deg <= c.cone_deg,
+              patch >= c.min_patch, (overlap >= c.min_overlap) & tips_clear,
+              (lever <= c.max_lever) | (not model.complete)]  # a cut-off view's centroid is not the object's
+    stable = np.logical_and.reduce(checks)
+    reason = []
+    for k in range(len(poses)):
+        reason.append(next((REASONS[i] for i, ok in enumerate(checks) if not ok[k]), ""))
+    return Assessment(stable, reason, width, face_deg, patch, overlap, lever, n)

@@ -1,0 +1,44 @@
+"""A box on a table seen straight down by a pinhole camera: a real depth image and mask, for
+testing the stability model and the grasp choice on shapes whose answers are known."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ms_graspcorrect.detection.geometry import ObjectView
+
+
+def box_view(length: float, width: float, height: float, yaw_deg: float = 0.0, center=(0.0, 0.0),
+             dark_end: bool = False, size: int = 200, focal: float = 220.0, camera_height: float = 0.35) -> ObjectView:
+    """The box's top face (+x half dark when ``dark_end``: a peg's coloured head) from above."""
+    k = np.array([[focal, 0, size / 2], [0, focal, size / 2], [0, 0, 1.0]])
+    rot = np.diag([1.0, -1.0, -1.0])  # world -> camera: looking down, image y toward world -y
+    cam = np.array([center[0], center[1], camera_height])
+    ext = np.c_[rot, -rot @ cam]
+    v, u = np.mgrid[0:size, 0:size]
+    rays = np.stack([(u - size / 2) / focal, (v - size / 2) / focal, np.ones_like(u, dtype=float)], -1)
+    # The top face at z = height: camera depth camera_height - height.
+    d_top = camera_height - height
+    world = (rays * d_top) @ rot + cam  # R^T x + c (rot is its own inverse)
+    a = np.radians(yaw_deg)
+    major, minor = np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])
+    rel = world[..., :2] - np.asarray(center)
+    s, t = rel @ major, rel @ minor
+    mask = (np.abs(s) <= length / 2) & (np.abs(t) <= width / 2)
+    depth = np.where(mask, d_top, camera_height)
+    rgb = np.full((size, size, 3), 120, np.uint8)
+    rgb[mask] = (230, 230, 230)
+    if dark_end:
+        rgb[mask & (s > 0)] = (200, 40, 40)
+    return ObjectView(rgb, depth.astype(np.float32), mask, k.astype(np.float32), ext.astype(np.float32))
+
+
+def top_down_tcp(x: float, y: float, z: float, closing_yaw_deg: float) -> np.ndarray:
+    """A TCP pose with the approach straight down and the closing axis at ``closing_yaw_deg``."""
+    a = np.radians(closing_yaw_deg)
+    y_ax = np.array([np.cos(a), np.sin(a), 0.0])
+    z_ax = np.array([0.0, 0.0, -1.0])
+    pose = np.eye(4)
+    pose[:3, :3] = np.stack([np.cross(y_ax, z_ax), y_ax, z_ax], -1)
+    pose[:3, 3] = (x, y, z)
+    return pose

@@ -1,0 +1,107 @@
+"""The stability model, the grasp prior and the minimal correction on views whose answers are known
+(a box seen straight down by a pinhole camera: a real depth image and mask)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ms_graspcorrect.correction.grasp_choice import choose_grasp
+from ms_graspcorrect.correction.grasp_prior import GraspPrior, ObjectFrame, fit_prior, grasp_features
+from ms_graspcorrect.correction.stability import ObjectModel, assess
+from tests.correction.synthetic_view import box_view, top_down_tcp
+
+CUBE = dict(length=0.04, width=0.04, height=0.04)
+PEG = dict(length=0.2, width=0.04, height=0.04)
+
+
+def model_of(**box) -> ObjectModel:
+    return ObjectModel.from_view(box_view(**box))
+
+
+@pytest.mark.parametrize("turn, shift, stable, reason", [
+    (0, 0.0, True, ""), (10, 0.01, True, ""), (25, 0.0, False, "not-antipodal"),
+    (45, 0.0, False, "not-antipodal"), (0, 0.035, False, "nothing-between-jaws"), (0, 0.018, False, "off-centre-torque"),
+])
+def test_stability_model_on_a_cube(turn, shift, stable, reason):
+    """Closing across a 4 cm cube: square and centred holds; past the friction cone (16.7 deg),
+    on a corner, beside the cube or at its very edge it does not."""
+    a = assess(model_of(**CUBE), top_down_tcp(shift, 0.0, 0.02, 90 + turn)[None], half_span=0.04)
+    assert bool(a.stable[0]) is stable and a.reason[0] == reason, a.summary(0)
+    if stable or reason == "not-antipodal":
+        assert a.face_deg[0] == pytest.approx(min(turn, 45), abs=5)
+
+
+def test_too_shallow_and_too_wide_grasps_are_unstable():
+    m = model_of(**CUBE)
+    shallow = assess(m, top_down_tcp(0, 0, 0.052, 90)[None], half_span=0.04)
+    assert shallow.reason[0] == "too-shallow"
+    narrow_jaws = assess(m, top_down_tcp(0, 0, 0.02, 90)[None], half_span=0.02)
+    assert narrow_jaws.reason[0] == "too-wide"
+
+
+def test_the_gate_keeps_a_stable_grasp_and_corrects_only_the_turn():
+    m = model_of(**CUBE)
+    kept = choose_grasp(m, top_down_tcp(0.008, 0.005, 0.02, 95), half_span=0.04)
+    assert kept.keep and kept.reason == "policy-grasp-stable"
+    fixed = choose_grasp(m, top_down_tcp(0.008, 0.0, 0.02, 90 + 30), half_span=0.04)
+    assert not fixed.keep and fixed.reason == "policy grasp not-antipodal"
+    turn = np.degrees(np.arccos(np.clip(fixed.pose[:3, 1] @ top_down_tcp(0, 0, 0, 120)[:3, 1], -1, 1)))
+    assert 13 <= turn <= 31  # turned back inside the cone (or square), not further
+    assert np.linalg.norm(fixed.pose[:2, 3] - [0.008, 0.0]) < 0.006  # and hardly moved
+
+
+def test_without_a_prior_a_long_object_is_not_regrasped_at_its_centre():
+    """A peg held half a half-length behind its centre, turned 25 deg: the correction squares
+    the jaws and stays where the policy held it along the peg."""
+    m = model_of(**PEG)
+    policy = top_down_tcp(-0.05, 0.0, 0.02, 90 + 25)
+    choice = choose_grasp(m, policy, half_span=0.04)
+    assert not choice.keep and choice.chosen["source"] == "minimal"
+    assert abs(choice.pose[0, 3] - (-0.05)) < 0.01, choice.pose[:3, 3]  # not moved to x = 0
+    assert choice.chosen["face_deg"] <= 16.7
+
+
+def test_a_prior_moves_a_centre_grasp_to_where_the_demonstrations_grasp():
+    """Demonstrations hold the peg behind its centre, away from its dark head (+x): a centred
+    grasp, stable as it is, is moved there; one already there is kept."""
+    head_right = dict(PEG, dark_end=True)
+    demos = [(model_of(**dict(head_right, yaw_deg=yaw)), _rotated_tcp(-0.05, yaw)) for yaw in (-20, -5, 0, 10, 30)]
+    prior = fit_prior(demos, "peg-task", source="synthetic")
+    assert prior.signed and abs(prior.across[0]) == pytest.approx(0.5, abs=0.05)
+    m = model_of(**head_right)
+    centre = choose_grasp(m, top_down_tcp(0.0, 0.0, 0.02, 90), half_span=0.04, prior=prior)
+    assert not centre.keep and "prior" in centre.reason
+    assert centre.pose[0, 3] == pytest.approx(-0.05, abs=0.015)  # toward the tail, not the head
+    there = choose_grasp(m, top_down_tcp(-0.048, 0.0, 0.02, 90), half_span=0.04, prior=prior)
+    assert there.keep
+    mirrored = choose_grasp(m, top_down_tcp(0.048, 0.0, 0.02, 90), half_span=0.04, prior=prior)
+    assert not mirrored.keep and mirrored.pose[0, 3] < 0  # the same offset at the head's end is wrong
+
+
+def _rotated_tcp(along: float, yaw_deg: float) -> np.ndarray:
+    a = np.radians(yaw_deg)
+    return top_down_tcp(along * np.cos(a), along * np.sin(a), 0.02, 90 + yaw_deg)
+
+
+def test_prior_file_round_trip_and_bad_files(tmp_path):
+    demos = [(model_of(**CUBE), top_down_tcp(0.0, 0.0, 0.02, 90))] * 3
+    prior = fit_prior(demos, "cube-task")
+    path = prior.save(tmp_path / "cube.json")
+    assert GraspPrior.load(path) == prior
+    (tmp_path / "bad.json").write_text("{not json")
+    with pytest.raises(ValueError, match="not a grasp prior"):
+        GraspPrior.load(tmp_path / "bad.json")
+    with pytest.raises(ValueError, match="no demonstration"):
+        fit_prior([], "cube-task")
+
+
+def test_object_frame_from_perception():
+    frame = ObjectFrame.from_model(model_of(**dict(PEG, yaw_deg=30, dark_end=True)))
+    assert frame.period_deg == 180 and frame.polarity
+    assert frame.extents[0] == pytest.approx(0.2, abs=0.01) and frame.extents[1] == pytest.approx(0.04, abs=0.005)
+    assert frame.major @ [np.cos(np.radians(30)), np.sin(np.radians(30))] < -0.99  # toward the bright end, away from the head
+    cube = ObjectFrame.from_model(model_of(**dict(CUBE, yaw_deg=20)))
+    assert cube.period_deg == 90
+    f = grasp_features(cube, model_of(**dict(CUBE, yaw_deg=20)), top_down_tcp(0, 0, 0.02, 20 + 90)[None])
+    assert f["yaw"][0] == pytest.approx(0.0, abs=2) or f["yaw"][0] == pytest.approx(90.0, abs=2)

@@ -1,0 +1,135 @@
+"""The perception-only trigger and target, and the blocking (transparent) hook, in the simulator."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from mani_skill.utils.structs.actor import Actor
+
+from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
+from ms_graspcorrect.correction import CorrectionConfig, GraspCorrect
+from tests.conftest import ALL_TASKS
+
+
+@pytest.mark.parametrize("task", ALL_TASKS)
+def test_perception_trigger_fires_at_the_experts_grasp_step(state_env, task):
+    """Jaws closing around a movable object seen between them by the hand camera: the first
+    grasp moment is the step at which the expert closes its jaws, on every task."""
+    env = state_env(task)
+    hooked = GraspCorrect(env, CorrectionConfig(route="oracle", compose_goal=False))
+    expert = ScriptedExpert(env, noise=GraspNoise.none())
+    hooked.reset(seed=7)
+    expert.reset(7)
+    fired = []
+    for t in range(expert.grasp_step + 3):
+        _, _, _, _, info = hooked.step(expert.act())
+        fired += [(t, r["target"]) for r in info.get("graspcorrect", [])]
+        if fired:
+            break
+    assert fired and fired[0][0] == expert.grasp_step, (fired, expert.grasp_step)
+
+
+class _PoseGuard:
+    """Makes every actor's pose (and state) raise while active: ground truth is off limits."""
+
+    def __init__(self, monkeypatch):
+        self.active = False
+        guard = self
+
+        def pose(actor):
+            if guard.active:
+                raise AssertionError(f"read the pose of actor {actor.name!r}")
+            return _POSE.fget(actor)
+
+        def get_state(actor):
+            if guard.active:
+                raise AssertionError(f"read the state of actor {actor.name!r}")
+            return _GET_STATE(actor)
+
+        monkeypatch.setattr(Actor, "pose", property(pose, _POSE.fset))
+        monkeypatch.setattr(Actor, "get_state", get_state)
+
+
+_POSE, _GET_STATE = Actor.pose, Actor.get_state
+
+
+class GuardedHook(GraspCorrect):
+    """The hook with actor poses forbidden inside its trigger and its correction."""
+
+    guard: _PoseGuard
+
+    def _start(self, *args, **kwargs):
+        self.guard.active = True
+        try:
+            return super()._start(*args, **kwargs)
+        finally:
+            self.guard.active = False
+
+    def _between(self, frame, b):
+        self.guard.active = True
+        try:
+            return self.trigger.between_jaws(self.env, frame, b)
+        finally:
+            self.guard.active = False
+
+
+def test_trigger_and_correction_read_no_object_pose(state_env, monkeypatch):
+    """With every actor's pose getter raising during the trigger and the correction, a stock
+    task's bad grasp is still found and corrected (the detection, goal and action stages see only
+    the hand camera, the TCP and the joints)."""
+    env = state_env("StackCube-v1")
+    guard = _PoseGuard(monkeypatch)
+    hooked = GuardedHook(env, CorrectionConfig(grasp_prior=None, compose_goal=True))
+    hooked.guard = guard
+    original = hooked.trigger.between_jaws
+    hooked.trigger.between_jaws = lambda env_, frame, b: _guarded(guard, original, env_, frame, b)
+    expert = ScriptedExpert(env, noise=GraspNoise())
+    hooked.reset(seed=1)
+    expert.reset(1)
+    records = []
+    for _ in range(expert.horizon):
+        _, _, _, _, info = hooked.step(expert.act())
+        records += info.get("graspcorrect", [])
+    final = [r for r in records if r["outcome"] != "pending"]
+    assert len(final) == 1 and final[0]["outcome"] == "corrected", records
+    assert final[0]["target"] == "cubeA" and "raise" not in final[0]["reason"]
+
+
+def _guarded(guard, fn, *args):
+    guard.active = True
+    try:
+        return fn(*args)
+    finally:
+        guard.active = False
+
+
+def _episode(env, hooked, seed, blocking):
+    expert = ScriptedExpert(env, noise=GraspNoise())
+    obs, _ = hooked.reset(seed=seed)
+    expert.reset(seed)
+    records, info, substeps, acts = [], {}, 0, 0
+    while acts < expert.horizon + 10:  # the same number of the policy's steps in both loops
+        if blocking or not hooked.correcting.any():
+            action = expert.act()  # the waiting loop does not step the policy while the hook corrects
+            acts += 1
+        obs, _, _, _, info = hooked.step(action)
+        records += info.get("graspcorrect", [])
+        substeps += int(info.get("graspcorrect_substeps", 0))
+    tcp = env.unwrapped.agent.tcp.pose.p[0].cpu().numpy()
+    return records, bool(info["success"][0]), tcp, substeps
+
+
+def test_blocking_mode_gives_the_waiting_loops_outcome(state_env):
+    """The same corrected episode, once with the policy waiting while the hook drives the arm and
+    once with the whole correction inside the triggering step() (``blocking``): the same record,
+    the same outcome, the same end pose; the blocking step reports its sub-steps."""
+    env = state_env("StackCube-v1")
+    waiting = _episode(env, GraspCorrect(env, CorrectionConfig(compose_goal=False)), seed=1, blocking=False)
+    blocking = _episode(env, GraspCorrect(env, CorrectionConfig(compose_goal=False, blocking=True)), seed=1, blocking=True)
+    done_w = [r for r in waiting[0] if r["outcome"] == "corrected"]
+    done_b = [r for r in blocking[0] if r["outcome"] == "corrected"]
+    assert len(done_w) == len(done_b) == 1
+    np.testing.assert_allclose(done_w[0]["corrected_tcp"], done_b[0]["corrected_tcp"], atol=1e-3)
+    assert blocking[3] == done_b[0]["executed_steps"] and waiting[3] == 0
+    assert waiting[1] == blocking[1]
+    np.testing.assert_allclose(waiting[2], blocking[2], atol=3e-3)
