@@ -5,6 +5,9 @@
 
 - ``expert``: the scripted expert with the default grasp noise (:class:`GraspNoise`);
 - ``expert-clean``: the same without noise;
+- ``solution-low`` / ``solution-high`` / ``solution-clean``: the stock-task policies written
+  independently of this package from ManiSkill's motion-planning solutions
+  (:mod:`.solution_policies`), with Gaussian grasp noise at two levels, or none;
 - ``keyframe`` / ``keyframe:<path>``: the learned keyframe policy (:mod:`.keyframe_policy`); plain
   ``keyframe`` reads ``<policy_dir>/<task>/keyframe.pt``, a folder path ``<path>/<task>/keyframe.pt``;
 - ``bc`` / ``bc:<path>``: the behaviour-cloned MLP (:mod:`.bc_policy`); plain ``bc`` reads
@@ -70,6 +73,10 @@ def load_policy(spec: str, env, task: str, policy_dir: str | Path = "results/pol
         return ExpertPolicy(env, GraspNoise())
     if spec == "expert-clean":
         return ExpertPolicy(env, GraspNoise.none())
+    if spec in ("solution-low", "solution-high", "solution-clean"):
+        from . import solution_policies
+
+        return getattr(solution_policies, spec.removeprefix("solution-"))(env)
     if spec == "keyframe" or spec.startswith("keyframe:"):
         from .keyframe_policy import KeyframePolicy
 
@@ -107,5 +114,6 @@ def load_policy(spec: str, env, task: str, policy_dir: str | Path = "results/pol
         policy = factory(env)
         return policy if callable(getattr(policy, "act", None)) and callable(getattr(policy, "reset", None)) \
             else CallablePolicy(policy, spec)
-    raise ValueError(f"unknown policy spec {spec!r}: use expert, expert-clean, keyframe, keyframe:<path>, bc, bc:<path>, "
+    raise ValueError(f"unknown policy spec {spec!r}: use expert, expert-clean, solution-low, solution-high, solution-clean, "
+                     f"keyframe, keyframe:<path>, bc, bc:<path>, "
                      f"<file>.pt or module:factory")

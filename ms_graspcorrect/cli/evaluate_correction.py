@@ -28,7 +28,7 @@ class Args:
     """Policy specs: expert, expert-clean, keyframe, keyframe:<folder>, bc, bc:<path>, <file>.pt (TorchScript),
     module:factory."""
     conditions: tuple[str, ...] = correction_eval.CONDITIONS
-    """without, with, oracle, with-gcbc, with-<detection ablation>."""
+    """without, with, oracle, with-gcbc, with-policy-depth, with-no-prior, with-proposal, with-<detection ablation>."""
     seed_sets: int = 3
     """Placement seed sets (the paper's 3 seeds); episode i of set s uses seed 1000 s + i."""
     episodes: int = 10
@@ -44,6 +44,9 @@ class Args:
     """GCBC checkpoint for the with-gcbc condition."""
     control_mode: str = "pd_joint_pos"
     """The envs' control mode (the scripted expert and BC need pd_joint_pos)."""
+    blocking: bool = False
+    """Run each correction inside the step that triggered it (the policy is stepped every call); by
+    default the loop waits while the hook corrects."""
     videos: int = 0
     """Also record this many episodes per (task, policy, condition) as mp4 (slow: renders every step)."""
     summarize_only: bool = False
@@ -61,7 +64,8 @@ def run(argv: list[str] | None = None) -> str:
     else:
         rows = correction_eval.evaluate(args.tasks, args.policies, args.conditions, args.out, args.seed_sets,
                                         args.episodes, args.shard, args.num_shards, args.policy_dir, args.checkpoint,
-                                        args.control_mode, args.first_seed_set, progress=not args.quiet)
+                                        args.control_mode, args.first_seed_set, progress=not args.quiet,
+                                        blocking=args.blocking)
         for task in args.tasks:
             for pol in args.policies:
                 for cond in args.conditions:

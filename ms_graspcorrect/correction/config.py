@@ -26,8 +26,13 @@ class CorrectionConfig:
         grasp_depth: for the geometric route, ``contacts`` (default: the detector's depth) or
             ``policy`` (keep the policy's depth along the approach axis when within 1 cm of the
             contacts').
-        detect: run the detection stage when the policy's grasp is corrected (its contacts are
-            one more candidate); the ``proposal`` correction and the GCBC route always detect.
+        detect: when the policy's grasp is corrected, also run the detection stage and score its
+            contacts as one more candidate: ``"auto"`` (default) with a VLM selector (whose
+            stable, accepted contacts then win: they carry the instruction's intent) or a route
+            that needs the goal image (GCBC); ``"always"``; ``"never"``. The ``proposal``
+            correction always detects. With the offline selector the minimal search already
+            scores the grasps it would propose, so ``auto`` detects only when the search found
+            no stable grasp nearby; the proposal then needs only be stable and accepted.
         blocking: run the whole correction inside the ``step`` call that triggered it (sub-steps
             of the env) and return the observation after the re-grasp; any policy loop then works
             unchanged. Otherwise the correction takes the next steps and ``correcting`` is true.
@@ -61,7 +66,7 @@ class CorrectionConfig:
     route: str = "geometric"
     checkpoint: str | None = None
     grasp_depth: str = "contacts"
-    detect: bool = True
+    detect: str = "auto"
     blocking: bool = False
     window: int = PRE_GRASP_WINDOW
     close_below: float = 0.0
@@ -87,6 +92,8 @@ class CorrectionConfig:
             raise ValueError(f"window must be >= 1; got {self.window}")
         if self.snapshot not in SNAPSHOTS:
             raise ValueError(f"snapshot must be one of {', '.join(SNAPSHOTS)}; got {self.snapshot!r}")
+        if self.detect not in ("auto", "always", "never"):
+            raise ValueError(f"detect must be 'auto', 'always' or 'never'; got {self.detect!r}")
         if self.correction not in CORRECTIONS:
             raise ValueError(f"correction must be one of {', '.join(CORRECTIONS)}; got {self.correction!r}")
         if self.max_shift <= 0 or self.max_turn_deg <= 0 or self.stage_budget_s <= 0:

@@ -44,7 +44,9 @@ class ChoiceConfig:
     turn_scale_deg: float = 10.0
     regrasp_depth: float = 0.012  # below the object's top, when the policy's grasp is too shallow
     min_contact_height: float = 0.015
-    margin: float = 0.6  # a corrected grasp must pass with the cone, lever and prior tolerances times this
+    margin: float = 0.6  # a corrected grasp must pass with the cone's and the patch's tolerances times this
+    prior_margin: float = 0.15  # ... and the prior's tolerances times this: near where the task's grasps lie
+    align_reach_deg: float = 50.0  # the exact squaring turns are tried up to this far
 
 
 @dataclass
@@ -75,17 +77,17 @@ def _cost(policy: np.ndarray, poses: np.ndarray, c: ChoiceConfig) -> np.ndarray:
     return across / c.across_scale + along / c.along_scale + turn / c.turn_scale_deg
 
 
-def _verdict(model, frame, prior, poses, half_span, sc, margin: float = 1.0):
-    """Stability and prior verdicts; ``margin < 1`` tightens the friction cone, the lever, the
-    patch and the prior's tolerances (for a correction's target: well inside, not on the edge)."""
+def _verdict(model, frame, prior, poses, half_span, sc, margin: float = 1.0, prior_margin: float = 1.0):
+    """Stability and prior verdicts; ``margin < 1`` tightens the friction cone and the patch, ``prior_margin < 1`` the prior's tolerances (for a correction's target: well inside,
+    not on the edge)."""
     if margin != 1.0:
-        sc = replace(sc, friction=sc.friction * margin, max_lever=sc.max_lever * margin,
-                     min_patch=1 - (1 - sc.min_patch) * margin)
-    a = assess(model, poses, half_span, sc)
+        sc = replace(sc, friction=sc.friction * margin, min_patch=1 - (1 - sc.min_patch) * margin,
+                     round_face_deg=sc.round_face_deg * margin)
+    a = assess(model, poses, half_span, sc, round_object=frame.period_deg is None)
     ok = a.stable.copy()
     prior_ok = np.ones(len(poses), bool)
     if prior is not None:
-        prior_ok = prior.accepts(grasp_features(frame, model, poses), frame, model.complete, scale=margin)
+        prior_ok = prior.accepts(grasp_features(frame, model, poses), frame, model.complete, scale=prior_margin)
         ok &= prior_ok
     return a, prior_ok, ok
 
@@ -95,8 +97,10 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
                  stability: StabilityConfig | None = None, config: ChoiceConfig | None = None) -> GraspChoice:
     """Keep the policy's grasp or pick the nearest stable one (see the module docstring).
 
-    ``proposals``: a list of (source, (4, 4) pose), or a callable returning one, called only when
-    the policy's grasp is not kept (so that a detection stage runs only then)."""
+    ``proposals``: a list of (source, (4, 4) pose), or a callable ``proposals(nothing_found)``
+    returning one, called only when the policy's grasp is not kept (so that a detection stage
+    runs only then); ``nothing_found`` tells it that the search found no stable grasp nearby, and
+    a proposal then needs only pass without the margins."""
     c, sc = config or ChoiceConfig(), stability or StabilityConfig()
     frame = ObjectFrame.from_model(model)
     policy_tcp = np.asarray(policy_tcp, dtype=np.float64)
@@ -114,13 +118,13 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
         top = float(np.percentile(model.points[:, 2], 95))
         base[2, 3] = max(top - c.regrasp_depth, sc.support_z + c.min_contact_height)
     yaws = np.arange(-c.yaw_reach_deg, c.yaw_reach_deg + 1e-6, c.yaw_step_deg)
-    yaws = np.unique(np.r_[yaws, _aligning_turns(frame, model, policy_tcp, prior, c.yaw_reach_deg)])
+    yaws = np.unique(np.r_[yaws, _aligning_turns(frame, model, policy_tcp, prior, c.align_reach_deg)])
     coarse = np.arange(-c.reach, c.reach + 1e-9, c.coarse_step)
     turned = rotate_about_approach(base, yaws)
     cands = _shifted(turned, coarse)
     if prior is not None and model.complete:  # also where the prior says, however far
         cands = np.concatenate([cands, _shifted(_at_prior(turned, frame, model, prior), np.array([-c.coarse_step, 0.0, c.coarse_step]))])
-    av, _, okv = _verdict(model, frame, prior, cands, half_span, sc, c.margin)
+    av, _, okv = _verdict(model, frame, prior, cands, half_span, sc, c.margin, c.prior_margin)
     cost = _cost(policy_tcp, cands, c)
     best = None
     if okv.any():
@@ -128,17 +132,19 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
         order = np.argsort(np.where(okv, cost, np.inf))[:3]
         fine = np.arange(-c.coarse_step, c.coarse_step + 1e-9, c.fine_step)
         refined = np.concatenate([_shifted(cands[i][None], fine) for i in order if okv[i]])
-        ar, _, okr = _verdict(model, frame, prior, refined, half_span, sc, c.margin)
+        ar, _, okr = _verdict(model, frame, prior, refined, half_span, sc, c.margin, c.prior_margin)
         costr = np.where(okr, _cost(policy_tcp, refined, c), np.inf)
         k = int(np.argmin(costr))
         best = ("minimal", refined[k], float(costr[k]), ar.summary(k))
     n_cands = len(cands) + (len(refined) if best else 0)
 
     if callable(proposals):
-        proposals = proposals()
+        proposals = proposals(best is None)
     for name, pose in proposals or []:
         pose = np.asarray(pose, dtype=np.float64)
-        ap, _, okp = _verdict(model, frame, prior, pose[None], half_span, sc, c.margin)
+        # With nothing found nearby, a proposal need only be stable and accepted (no margin).
+        margins = (c.margin, c.prior_margin) if best is not None and not prefer_proposal else (1.0, 1.0)
+        ap, _, okp = _verdict(model, frame, prior, pose[None], half_span, sc, *margins)
         n_cands += 1
         if not okp[0]:
             continue

@@ -36,7 +36,9 @@ from .stability import ObjectModel
 
 PRIOR_DIR = Path(__file__).parent / "priors"
 #: Tolerance floors: a demonstration set that always grasps the same way still admits these.
-FLOORS = dict(yaw=12.0, across=0.25, along=0.6)
+#: ``along`` is loose: closing jaws push the object to their centre that way, so an offset along
+#: the closing axis only matters once the object no longer fits between the open jaws.
+FLOORS = dict(yaw=12.0, across=0.25, along=1.0)
 
 
 @dataclass
@@ -62,12 +64,18 @@ class ObjectFrame:
         major = np.array([np.cos(np.radians(ang)), np.sin(np.radians(ang))])
         center, extents = np.array([cx, cy], dtype=np.float64), np.array([w, h], dtype=np.float64)
         aspect = extents[0] / max(extents[1], 1e-4)
-        # Round: the points fill a disc, pi/4 of the extents' box, and nothing sticks out of the
-        # inscribed circle (a square's corners reach 0.5 of the box's diagonal, a disc 0.35).
+        # Round: a disc's outer outline keeps one distance from the centre (a square's corners
+        # reach 1.41 times its sides' middles) and it fills its convex hull (a cross does not).
         r = np.linalg.norm(xy - center, axis=1)
-        cells = len(np.unique(np.floor(xy / 0.003).astype(np.int64), axis=0)) * 0.003**2
-        fill = cells / max(float(extents[0] * extents[1]), 1e-8)
-        roundish = aspect < 1.15 and 0.65 < fill < 0.9 and np.percentile(r, 98) < 0.42 * float(np.hypot(*extents))
+        outer = r[model.edge] if model.edge.any() else r
+        outer = outer[outer >= 0.7 * outer.max()]
+        spread = float(outer.std() / max(outer.mean(), 1e-6))
+        try:
+            hull = cv2.contourArea(cv2.convexHull(xy.astype(np.float32)))
+        except cv2.error:
+            hull = 0.0
+        solid = model.area / hull if hull > 0 else 0.0
+        roundish = aspect < 1.15 and spread < 0.06 and solid > 0.85
         period = None if roundish else (90.0 if aspect < 1.15 else 180.0)
         lum = model.colors @ np.array([0.299, 0.587, 0.114])
         side = ((xy - center) @ major) > 0
@@ -134,12 +142,12 @@ class GraspPrior:
         if complete:
             across = features["across"] if (self.signed and frame.polarity) else np.abs(features["across"])
             mean = self.across[0] if (frame.polarity or not self.signed) else abs(self.across[0])
-            ok &= np.abs(across - mean) <= scale * self.across[1]
-            ok &= np.abs(features["along"] - self.along[0]) <= scale * self.along[1]
+            ok &= np.abs(across - mean) <= scale * max(self.across[1], FLOORS["across"])
+            ok &= np.abs(features["along"] - self.along[0]) <= scale * max(self.along[1], FLOORS["along"])
         if self.yaw is not None and frame.period_deg is not None:
             period = min(frame.period_deg, 180.0)
             diff = np.abs(np.mod(features["yaw"] - self.yaw[0] + period / 2, period) - period / 2)
-            ok &= diff <= scale * self.yaw[1]
+            ok &= diff <= scale * max(self.yaw[1], FLOORS["yaw"])
         return ok
 
     def save(self, path: str | Path) -> Path:

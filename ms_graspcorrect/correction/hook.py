@@ -261,10 +261,12 @@ class GraspCorrect(gym.Wrapper):
                 return None
         else:
             t0 = time.perf_counter()
-            prefer = self.route.name == "gcbc" or self.detector.selector.name != "offline-geometry"
+            vlm = self.detector.selector.name != "offline-geometry"
+            prefer = self.route.needs_goal_image or vlm
+            detect = c.detect == "always" or (c.detect == "auto" and prefer)
 
-            def proposals():
-                if not (c.detect or self.route.needs_goal_image):
+            def proposals(nothing_found: bool):
+                if not (detect or (nothing_found and c.detect != "never")):
                     return []
                 pose = self._proposal(b, rec, stages)
                 return [] if pose is None else [(self.route.name, pose)]

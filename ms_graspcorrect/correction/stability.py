@@ -60,6 +60,7 @@ class StabilityConfig:
         support_z: world height of the support surface (the table: 0).
         min_tcp_height: the TCP's least height above the support along the approach (m): the
             fingertips reach about a pad half-length below it.
+        round_face_deg: the face criterion's limit for a round object (see :func:`assess`).
     """
 
     pad_half_width: float = 0.009
@@ -73,6 +74,7 @@ class StabilityConfig:
     bins: int = 8
     support_z: float = 0.0
     min_tcp_height: float = 0.008
+    round_face_deg: float = 50.0
 
     @property
     def cone_deg(self) -> float:
@@ -91,6 +93,7 @@ class ObjectModel:
     tangent: np.ndarray  # (N, 2) unit outline direction (world xy) at boundary points
     straight: np.ndarray  # (N,) bool: the outline is a straight face there (not a corner)
     complete: bool = True  # the whole object is in view: its mask touches neither the image's border nor an occluder
+    area: float = 0.0  # m^2 seen along the camera axis: each mask pixel's footprint at its depth
 
     @classmethod
     def from_view(cls, view: ObjectView, occluder: np.ndarray | None = None, layer_z: float = 0.005,
@@ -147,9 +150,11 @@ class ObjectModel:
         # Hidden: an occluder next to the mask and in front of the object there.
         near_depth = float(np.percentile(view.depth[mask], 5))
         hidden = occluder is not None and bool((ring & occluder & (view.depth > 0) & (view.depth < near_depth - 0.005)).any())
+        fx, fy = float(view.intrinsic[0, 0]), float(view.intrinsic[1, 1])
+        area = float((view.depth[mask].astype(np.float64) ** 2).sum() / (fx * fy))
         ys, xs = ys[sel], xs[sel]
         return cls(pts, view.rgb[ys, xs].astype(np.float64), centroid, edge, tangent, straight,
-                   complete=not (border or hidden))
+                   complete=not (border or hidden), area=area)
 
 
 @dataclass
@@ -174,8 +179,12 @@ class Assessment:
 
 
 def assess(model: ObjectModel, poses: np.ndarray, half_span: float,
-           config: StabilityConfig | None = None) -> Assessment:
-    """Score TCP ``poses`` (K, 4, 4), world, for jaws open to ``half_span`` (m, each side)."""
+           config: StabilityConfig | None = None, round_object: bool = False) -> Assessment:
+    """Score TCP ``poses`` (K, 4, 4), world, for jaws open to ``half_span`` (m, each side).
+
+    A ``round_object`` (a cylinder seen along its axis) is let slide: closing off its centre
+    pushes it to the jaws' centre rather than turning it in the hand, so its contacts may lie up
+    to ``round_face_deg`` from the pad before the grasp counts as not antipodal."""
     c = config or StabilityConfig()
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
     rot, pos = poses[:, :3, :3], poses[:, :3, 3]
@@ -245,7 +254,8 @@ def assess(model: ObjectModel, poses: np.ndarray, half_span: float,
     half_x = np.maximum((qx.max(1) - qx.min(1)) / 2, 1e-3)
     lever = np.abs(cq[:, 0]) / half_x
 
-    checks = [n >= c.min_points, width <= 2 * half_span - c.width_margin, face_deg <= c.cone_deg,
+    cone = c.round_face_deg if round_object else c.cone_deg
+    checks = [n >= c.min_points, width <= 2 * half_span - c.width_margin, face_deg <= cone,
               patch >= c.min_patch, (overlap >= c.min_overlap) & tips_clear,
               (lever <= c.max_lever) | (not model.complete)]  # a cut-off view's centroid is not the object's
     stable = np.logical_and.reduce(checks)

@@ -9,7 +9,13 @@ Conditions:
 - ``with-<ablation>``: ``with`` with a detection ablation of the paper's Table 3
   (``no-guided-prompting``, ``no-object-aware-sampling``, ``pivot``);
 - ``with-gcbc``: ``with`` whose action comes from a GCBC checkpoint;
-- ``with-policy-depth``: ``with``, the grasp depth kept from the policy instead of the contacts.
+- ``with-policy-depth``: ``with``, the grasp depth kept from the policy instead of the contacts;
+- ``with-no-prior``: ``with`` without the task's grasp prior (the stability model alone);
+- ``with-proposal``: the first round's hook, which always re-grasps where the detector proposes.
+
+With ``blocking`` the hook runs each correction inside the step that triggered it and the loop
+steps the policy every call; otherwise (the default) the loop does not step the policy while the
+hook corrects. Rows record the mode, and resuming never mixes rows of the two.
 
 Episode ``i`` of seed set ``s`` resets with seed ``1000 * s + i`` in every condition, and a noisy
 policy draws the same noise for the same seed, so the conditions differ only by the hook. While the
@@ -38,15 +44,20 @@ MAX_STEPS = 300
 CONDITIONS = ("without", "with", "oracle")
 
 
-def hook_for(env, condition: str, checkpoint: str | None = None, log_dir: str | None = None) -> GraspCorrect | None:
+def hook_for(env, condition: str, checkpoint: str | None = None, log_dir: str | None = None,
+             blocking: bool = False) -> GraspCorrect | None:
     """The hook a condition wraps ``env`` in (``None`` for ``without``)."""
     from ms_graspcorrect.evaluation.detection import ABLATIONS
 
     if condition == "without":
         return None
-    cfg = CorrectionConfig(compose_goal=False, log_dir=log_dir)
+    cfg = CorrectionConfig(compose_goal=False, log_dir=log_dir, blocking=blocking)
     if condition == "with":
         return GraspCorrect(env, cfg)
+    if condition == "with-no-prior":
+        return GraspCorrect(env, replace(cfg, grasp_prior=None))
+    if condition == "with-proposal":
+        return GraspCorrect(env, replace(cfg, correction="proposal"))
     if condition == "oracle":
         return GraspCorrect(env, replace(cfg, route="oracle"))
     if condition == "with-policy-depth":
@@ -58,8 +69,8 @@ def hook_for(env, condition: str, checkpoint: str | None = None, log_dir: str | 
     name = condition.removeprefix("with-")
     if condition.startswith("with-") and name in ABLATIONS:
         return GraspCorrect(env, cfg, detector=GraspDetector(config=ABLATIONS[name]))
-    raise ValueError(f"unknown condition {condition!r}: use without, with, oracle, with-gcbc, with-policy-depth or "
-                     f"with-<{'|'.join(ABLATIONS)}>")
+    raise ValueError(f"unknown condition {condition!r}: use without, with, oracle, with-gcbc, with-policy-depth, "
+                     f"with-no-prior, with-proposal or with-<{'|'.join(ABLATIONS)}>")
 
 
 def run_episode(env, hook: GraspCorrect | None, policy, seed: int, max_steps: int = MAX_STEPS,
@@ -70,10 +81,13 @@ def run_episode(env, hook: GraspCorrect | None, policy, seed: int, max_steps: in
     obs, _ = e.reset(seed=seed)
     policy.reset(seed)
     records, info, a = [], {}, None
-    for _ in range(max_steps):
-        if hook is None or not hook.correcting.any():
+    blocking = hook is not None and hook.config.blocking
+    steps = 0
+    while steps < max_steps:
+        if hook is None or blocking or not hook.correcting.any():
             a = policy.act(obs)  # while the hook corrects, its env ignores the action: resend the last
         obs, _, _, _, info = e.step(a)
+        steps += int(info.get("graspcorrect_substeps", 1))
         records += info.get("graspcorrect", [])
         if frames is not None:
             img = env.render()
@@ -85,7 +99,8 @@ def run_episode(env, hook: GraspCorrect | None, policy, seed: int, max_steps: in
     if final:
         r = final[-1]
         row.update(outcome=r["outcome"], reason=r["reason"], shift_mm=r["shift_mm"], turn_deg=r["turn_deg"],
-                   step=r["step"], seconds=r["seconds"], vlm_calls=r["vlm_calls"])
+                   step=r["step"], seconds=r["seconds"], vlm_calls=r["vlm_calls"],
+                   policy_grasp=r.get("policy_grasp"), chosen_grasp=r.get("chosen_grasp"))
     elif hook is not None:
         row.update(outcome="not-triggered")
     return row
@@ -98,13 +113,15 @@ def jobs(tasks, policies, conditions, seed_sets, episodes, first_seed_set: int =
 
 def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episodes: int = 10,
              shard: int = 0, num_shards: int = 1, policy_dir: str = "results/policies", checkpoint: str | None = None,
-             control_mode: str = "pd_joint_pos", first_seed_set: int = 0, progress: bool = True) -> list[dict]:
+             control_mode: str = "pd_joint_pos", first_seed_set: int = 0, progress: bool = True,
+             blocking: bool = False) -> list[dict]:
     from ms_graspcorrect.baselines.policies import load_policy
 
     out.mkdir(parents=True, exist_ok=True)
     path = out / "episodes.jsonl"
+    mode = "blocking" if blocking else "waiting"
     key = lambda r: (r["task"], r["policy"], r["condition"], r["seed_set"], r["episode"])  # noqa: E731
-    done = {key(r) for r in read_results(path)}
+    done = {key(r) for r in read_results(path) if r.get("mode", "waiting") == mode or r["condition"] == "without"}
     wanted = jobs(tasks, policies, conditions, seed_sets, episodes, first_seed_set)
     todo = [j for k, j in enumerate(wanted) if k % num_shards == shard and j not in done]
     envs, hooks, pols = {}, {}, {}
@@ -116,13 +133,13 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
                 envs, hooks, pols = {task: make_env(task, max_episode_steps=MAX_STEPS, control_mode=control_mode)}, {}, {}
             env = envs[task]
             if cond not in hooks:
-                hooks[cond] = hook_for(env, cond, checkpoint)
+                hooks[cond] = hook_for(env, cond, checkpoint, blocking=blocking)
             if pol not in pols:
                 pols[pol] = load_policy(pol, env, task, policy_dir)
             row = run_episode(env, hooks[cond], pols[pol], seed=1000 * s + i)
-            append_row(f, dict(task=task, policy=pol, condition=cond, seed_set=s, episode=i, **row))
-    wanted = set(wanted)  # rows of other runs sharing the file (more episodes, other tasks) stay out
-    return [r for r in read_results(path) if key(r) in wanted]
+            append_row(f, dict(task=task, policy=pol, condition=cond, seed_set=s, episode=i, mode=mode, **row))
+    wanted = set(wanted)  # rows of other runs sharing the file (more episodes, other tasks, the other mode) stay out
+    return [r for r in read_results(path) if key(r) in wanted and (r.get("mode", "waiting") == mode or r["condition"] == "without")]
 
 
 def summarize(rows: list[dict]) -> dict:
@@ -137,6 +154,29 @@ def summarize(rows: list[dict]) -> dict:
                                   mean=float(np.mean(rates)), std=float(np.std(rates)),
                                   episodes=int(sum(len(v) for v in sets.values())))
     return out
+
+
+def transitions(rows: list[dict]) -> dict:
+    """Per (task, policy, condition other than ``without``): how each episode moved against the
+    same episode without the hook: failure->success, success->failure, and both unchanged."""
+    base = {(r["task"], r["policy"], r["seed_set"], r["episode"]): r["success"] for r in rows if r["condition"] == "without"}
+    out = defaultdict(lambda: {"F->S": 0, "S->F": 0, "S->S": 0, "F->F": 0})
+    for r in rows:
+        k = (r["task"], r["policy"], r["seed_set"], r["episode"])
+        if r["condition"] == "without" or k not in base:
+            continue
+        out["|".join((r["task"], r["policy"], r["condition"]))][f"{'SF'[not base[k]]}->{'SF'[not r['success']]}"] += 1
+    return dict(out)
+
+
+def transitions_table(trans: dict) -> str:
+    lines = ["| task | policy | condition | failure -> success | success -> failure | kept success | kept failure |",
+             "|---|---|---|---|---|---|---|"]
+    for key in sorted(trans, key=lambda k: (_task_order(k.split("|")[0]), k)):
+        t, p, c = key.split("|")
+        v = trans[key]
+        lines.append(f"| {t} | {p} | {c} | {v['F->S']} | {v['S->F']} | {v['S->S']} | {v['F->F']} |")
+    return "\n".join(lines)
 
 
 def table_1(summary: dict, conditions=CONDITIONS) -> str:
@@ -189,7 +229,9 @@ def write_summary(rows: list[dict], out: Path, conditions=CONDITIONS) -> str:
             f.write(f"{v['task']},{v['policy']},{v['condition']},{v['episodes']},{v['mean']:.2f},{v['std']:.2f},"
                     f"{' '.join(f'{r:.1f}' for r in v['rates'])}\n")
     conds = [c for c in conditions if any(v["condition"] == c for v in summary.values())]
-    table = table_1(summary, conds)
+    trans = transitions(rows)
+    (out / "transitions.json").write_text(json.dumps(trans, indent=1))
+    table = table_1(summary, conds) + "\n\nPer episode, against the same episode without the hook:\n\n" + transitions_table(trans)
     (out / "summary.md").write_text(table + "\n")
     return table
 

@@ -9,8 +9,10 @@ from ms_graspcorrect.detection.geometry import ObjectView
 
 
 def box_view(length: float, width: float, height: float, yaw_deg: float = 0.0, center=(0.0, 0.0),
-             dark_end: bool = False, size: int = 200, focal: float = 220.0, camera_height: float = 0.35) -> ObjectView:
-    """The box's top face (+x half dark when ``dark_end``: a peg's coloured head) from above."""
+             dark_end: bool = False, size: int = 200, focal: float = 220.0, camera_height: float = 0.35,
+             disc: bool = False) -> ObjectView:
+    """The box's top face (+x half dark when ``dark_end``: a peg's coloured head) from above; with
+    ``disc``, a cylinder's (diameter ``length``)."""
     k = np.array([[focal, 0, size / 2], [0, focal, size / 2], [0, 0, 1.0]])
     rot = np.diag([1.0, -1.0, -1.0])  # world -> camera: looking down, image y toward world -y
     cam = np.array([center[0], center[1], camera_height])
@@ -24,7 +26,7 @@ def box_view(length: float, width: float, height: float, yaw_deg: float = 0.0, c
     major, minor = np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])
     rel = world[..., :2] - np.asarray(center)
     s, t = rel @ major, rel @ minor
-    mask = (np.abs(s) <= length / 2) & (np.abs(t) <= width / 2)
+    mask = (np.hypot(s, t) <= length / 2) if disc else (np.abs(s) <= length / 2) & (np.abs(t) <= width / 2)
     depth = np.where(mask, d_top, camera_height)
     rgb = np.full((size, size, 3), 120, np.uint8)
     rgb[mask] = (230, 230, 230)

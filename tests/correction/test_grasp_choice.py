@@ -105,3 +105,19 @@ def test_object_frame_from_perception():
     assert cube.period_deg == 90
     f = grasp_features(cube, model_of(**dict(CUBE, yaw_deg=20)), top_down_tcp(0, 0, 0.02, 20 + 90)[None])
     assert f["yaw"][0] == pytest.approx(0.0, abs=2) or f["yaw"][0] == pytest.approx(90.0, abs=2)
+
+
+def test_a_vlm_proposal_is_checked_by_the_same_model():
+    """A VLM's contacts win when stable (they carry the instruction's intent), and are passed
+    over for the nearest stable grasp when not."""
+    m = model_of(**PEG)
+    policy = top_down_tcp(0.02, 0.0, 0.02, 90 + 30)  # turned past the cone: corrected
+    good = top_down_tcp(-0.03, 0.0, 0.02, 90)
+    bad = top_down_tcp(0.0, 0.0, 0.02, 90 + 40)
+    chosen = choose_grasp(m, policy, 0.04, proposals=[("vlm", good)], prefer_proposal=True)
+    assert chosen.chosen["source"] == "vlm" and np.allclose(chosen.pose, good)
+    called = []
+    refused = choose_grasp(m, policy, 0.04, proposals=lambda nothing_found: called.append(1) or [("vlm", bad)], prefer_proposal=True)
+    assert called and refused.chosen["source"] == "minimal"
+    kept = choose_grasp(m, top_down_tcp(0.02, 0.0, 0.02, 90), 0.04, proposals=lambda nothing_found: called.append(2) or [])
+    assert kept.keep and called == [1]  # a kept grasp asks for no proposal (no detection, no VLM call)

@@ -65,13 +65,6 @@ class GuardedHook(GraspCorrect):
         finally:
             self.guard.active = False
 
-    def _between(self, frame, b):
-        self.guard.active = True
-        try:
-            return self.trigger.between_jaws(self.env, frame, b)
-        finally:
-            self.guard.active = False
-
 
 def test_trigger_and_correction_read_no_object_pose(state_env, monkeypatch):
     """With every actor's pose getter raising during the trigger and the correction, a stock
