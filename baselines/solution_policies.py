@@ -1,0 +1,680 @@
+"""Scripted test policies for stock ManiSkill tasks, after ManiSkill's own motion-planning solutions.
+
+The policies here re-implement, phase by phase, the official Panda solutions shipped with
+ManiSkill 3.0.1 (``mani_skill/examples/motionplanning/panda/solutions/{stack_cube,pick_cube,
+peg_insertion_side,plug_charger}.py``) as act()-style policies, written independently of this
+package's own motion, kinematics and expert code: they share none of its conventions.  They only
+use mani_skill, sapien, numpy, scipy, toppra, trimesh, transforms3d and torch.
+
+* Grasp poses come from the object's oriented bounding box (``get_actor_obb`` +
+  ``compute_grasp_info_by_obb``) and ``env.agent.build_grasp_pose``, exactly as the solutions
+  build them (PickCube: at the cube's centre; PlugCharger: the charger-base box, tilted 15 deg;
+  PegInsertionSide: shifted towards the peg's tail; StackCube: the search over 0 / +-90 deg
+  about the tool axis for a pose the screw planner reaches).
+* Phases as in the solutions: reach (the grasp pose backed off 5 cm along the approach axis),
+  descend, close (6 steps), then StackCube lift 10 cm / align above cube B / open (6 steps);
+  PickCube move the TCP to the goal; PegInsertionSide pre-insert, 3 re-alignments from the
+  observed peg pose, insert; PlugCharger pre-insert, pre-insert again (+5 hold steps), insert.
+* Motions are straight-line screw motions of the TCP (``panda_hand_tcp``), timed like
+  ``mplib.Planner.plan_screw`` + ``TOPP`` with the solutions' joint velocity / acceleration
+  scaling (0.9, PegInsertionSide 0.75, PlugCharger 0.5 of 1 rad/s, 1 rad/s^2) at the env's
+  control time step.  **mplib is not used**: mplib 0.1.1 segfaults in this environment (its
+  numpy -> Eigen conversion crashes under numpy 2.x, already in ``mplib.Planner(...)``), so the
+  screw planner is our own, on SAPIEN's Pinocchio model of ``env.agent.robot``
+  (:class:`_ScrewPlanner`).  Like the solutions, a screw plan that fails (here: IK does not
+  converge or leaves the joint limits) aborts the episode; the policy then holds still and
+  reports done, with the reason in ``policy.failed``.
+* ManiSkill's solver class steps the env itself; here every phase is planned lazily, the first
+  time act() needs it, from the robot's *current* joint positions
+  (``env.unwrapped.agent.robot.get_qpos()``), and one joint target is handed out per act()
+  call.  If act() was not called for some env steps (``env.unwrapped.elapsed_steps`` jumped:
+  another component drove the arm), the phase in progress is re-planned from the current joints
+  towards the same target (a gripper phase re-reads the joints it holds), and the later phases
+  carry on normally.
+
+Where these policies knowingly differ from the solutions:
+
+* Post-grasp targets that the solutions derive from the *planned* grasp pose or from the object's
+  pose *before* the grasp are derived from the TCP pose and the object pose measured when the
+  phase starts: StackCube's lift is 10 cm above the current TCP pose; PickCube's goal pose keeps
+  the current TCP orientation; PegInsertionSide's insert pose is
+  ``goal_pose * peg_pose^-1 * tcp_pose`` at the start of the pre-insert move (the solution:
+  ``goal_pose * peg_init_pose^-1 * grasp_pose``).  Without any intervention these agree up to
+  the arm's tracking error and what the closing jaws did to the object; after an intervention
+  (e.g. a corrected re-grasp) only the measured poses make sense.  What the solutions already
+  read from the scene after grasping (StackCube's align offset, PegInsertionSide's three
+  re-alignments, PlugCharger's pre-insert / insert poses) is read from ``env.unwrapped`` at
+  that moment, as they do.
+* PegInsertionSide's final push (the solution: to ``insert_pose * Pose([0.05, 0, 0])``, from
+  the *unrefined* insert pose, along the TCP's x axis) starts from the *refined* pre-insert pose
+  and moves along the hole's axis until the peg is 5 cm past the goal.  Taken literally, the
+  solution throws the three re-alignments away (and, with a yawed grasp, pushes the peg
+  sideways into the box).
+* The screw planner solves every waypoint exactly (Newton steps on the spatial Jacobian) where
+  mplib takes open-loop Jacobian steps, and keeps rotations under ~0.3 deg that mplib's
+  exponential coordinates drop.  Both mplib shortcuts leave the end point a few mm off, which
+  was enough to make PlugCharger fail (2/30 clean instead of 30/30).  It does not check the
+  robot's self-collision (the solutions plan with no scene collision either).
+
+Grasp noise: the executed grasp pose is the solution's grasp pose shifted by N(0, pos_sigma^2)
+along world x and world y and turned by N(0, yaw_sigma^2) degrees about the vertical world axis
+through the grasp point.  The draw for an episode comes from
+``np.random.default_rng((noise_seed, seed))`` (dx, dy, then dyaw; the same standard-normal
+draws at every noise level) and is exposed as ``policy.noise`` = ``(dx_m, dy_m, dyaw_deg)``.
+
+Factories for ``ms_graspcorrect.baselines.solution_policies:<name>`` specs: :func:`low`,
+:func:`high` (per-task noise from :data:`NOISE`) and :func:`clean` (no noise).
+
+Calibration (the policy alone, 30 seeds 0-9, 1000-1009, 2000-2009; ``--pos-sigma`` /
+``--yaw-sigma`` override the table)::
+
+    python -m ms_graspcorrect.baselines.solution_policies --task StackCube-v1 --level low
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import numpy as np
+import sapien
+from scipy.spatial.transform import Rotation
+import toppra
+import toppra.algorithm
+import toppra.constraint
+import torch
+import trimesh
+from transforms3d.euler import euler2quat
+from transforms3d.quaternions import axangle2quat, qmult
+
+from mani_skill.examples.motionplanning.base_motionplanner.utils import (
+    compute_grasp_info_by_obb,
+    get_actor_obb,
+)
+
+OPEN = 1.0
+CLOSED = -1.0
+FINGER_LENGTH = 0.025
+MOVE_GROUP = "panda_hand_tcp"
+
+#: Per-task grasp noise: (position sigma in metres along world x and along world y, yaw sigma
+#: in degrees about world z).  Calibrated on the 30 seeds of :data:`CALIBRATION_SEEDS` with
+#: noise_seed 0 so that the policy alone succeeds ~75-85 % ("low") and ~50-65 % ("high").
+#: Measured (x/30): StackCube low 23, high 17 (clean 30); PickCube low 24, high 18 (clean 30);
+#: PegInsertionSide low 23, high 17 (clean 26); PlugCharger low 24, high 18 (clean 30).
+#: The same standard-normal draws scale with the sigmas, but success is not monotonic in them
+#: seed by seed, so nearby sigmas can differ by a few episodes.
+NOISE: dict[str, dict[str, tuple[float, float]]] = {
+    "StackCube-v1": {"low": (0.010, 15.0), "high": (0.015, 20.0)},
+    "PickCube-v1": {"low": (0.010, 17.0), "high": (0.016, 20.0)},
+    "PegInsertionSide-v1": {"low": (0.008, 4.0), "high": (0.015, 5.0)},
+    "PlugCharger-v1": {"low": (0.008, 8.0), "high": (0.0155, 15.5)},
+}
+
+#: Joint velocity / acceleration scaling of the solutions' planners (default 0.9).
+_LIMIT_SCALE = {"PegInsertionSide-v1": 0.75, "PlugCharger-v1": 0.5}
+
+#: The 30 calibration seeds.
+CALIBRATION_SEEDS = tuple(range(0, 10)) + tuple(range(1000, 1010)) + tuple(range(2000, 2010))
+
+
+def _sp(pose) -> sapien.Pose:
+    """A batched ManiSkill pose (num_envs=1) or a sapien.Pose, as a sapien.Pose."""
+    if isinstance(pose, sapien.Pose):
+        return pose
+    return pose.sp
+
+
+class _ScrewPlanner:
+    """Straight-line (screw) TCP motions on SAPIEN's Pinocchio model of the robot, timed like mplib.
+
+    ``plan_screw`` interpolates the screw from the current TCP pose to the target (waypoints
+    every 0.02 of the exponential-coordinate norm, ~2 cm or ~1 deg), solves each waypoint with
+    Newton steps on the spatial Jacobian starting from the previous one, checks the joint
+    limits, and time-parametrises the joint path like ``mplib.Planner.TOPP`` (toppra, joint
+    velocity and acceleration limits, constant-acceleration parametriser) sampled at the control
+    time step.  A target the TCP already sits at (< 1e-4 twist) gives a one-waypoint plan.
+    """
+
+    def __init__(self, robot, move_group: str, n_arm: int, limit_scale: float):
+        self.robot = robot
+        self.model = robot._objs[0].create_pinocchio_model()
+        self.ee = [link.get_name() for link in robot.get_links()].index(move_group)
+        self.n_arm = n_arm
+        limits = robot.get_qlimits().cpu().numpy()[0]
+        self.lower, self.upper = limits[:, 0], limits[:, 1]
+        self.vel_limits = np.ones(n_arm) * limit_scale
+        self.acc_limits = np.ones(n_arm) * limit_scale
+        self.base_inv = _sp(robot.pose).inv()
+
+    def ee_pose(self, qpos: np.ndarray) -> sapien.Pose:
+        """The move-group link's world pose at ``qpos`` (all joints)."""
+        self.model.compute_forward_kinematics(qpos)
+        return self.base_inv.inv() * self.model.get_link_pose(self.ee)
+
+    @staticmethod
+    def _log(T: np.ndarray) -> np.ndarray:
+        """Exponential coordinates [v, w] of a rigid transform (the spatial twist T = exp(.)).
+
+        Unlike mplib's ``pose2exp_coordinate`` this keeps rotations under ~0.3 deg (mplib treats
+        them as none, which moves the end point by up to ~3 mm at the arm's reach).
+        """
+        w = Rotation.from_matrix(T[:3, :3]).as_rotvec()
+        theta = np.linalg.norm(w)
+        W = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+        if theta < 1e-6:
+            c = 1.0 / 12.0
+        else:
+            c = (1.0 - theta / 2.0 / np.tan(theta / 2.0)) / theta**2
+        v_inv = np.eye(3) - 0.5 * W + c * W @ W
+        return np.concatenate([v_inv @ T[:3, 3], w])
+
+    @staticmethod
+    def _exp(twist: np.ndarray) -> np.ndarray:
+        """The rigid transform exp([v, w]) (closed form)."""
+        v, w = twist[:3], twist[3:]
+        theta = np.linalg.norm(w)
+        W = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+        if theta < 1e-9:
+            R, V = np.eye(3) + W, np.eye(3) + 0.5 * W
+        else:
+            a = np.sin(theta) / theta
+            b = (1 - np.cos(theta)) / theta**2
+            c = (theta - np.sin(theta)) / theta**3
+            R = np.eye(3) + a * W + b * W @ W
+            V = np.eye(3) + b * W + c * W @ W
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = V @ v
+        return T
+
+    def _ik_step(self, qpos: np.ndarray, target: np.ndarray, tol: float = 1e-5, iters: int = 30):
+        """Newton steps from ``qpos`` until the TCP (base frame) sits at ``target`` (4x4)."""
+        q = qpos.copy()
+        for i in range(iters + 1):
+            self.model.compute_forward_kinematics(q)
+            current = self.model.get_link_pose(self.ee).to_transformation_matrix().astype(np.float64)
+            error = self._log(target @ np.linalg.inv(current))
+            if np.linalg.norm(error) < tol:
+                return q
+            if i == iters:
+                break
+            self.model.compute_full_jacobian(q)
+            J = self.model.get_link_jacobian(self.ee, local=False)
+            q = q + np.linalg.pinv(J) @ error
+        return q if np.linalg.norm(error) < 10 * tol else None
+
+    def plan_screw(self, target: sapien.Pose, qpos: np.ndarray, time_step: float, step: float = 0.02):
+        """Joint waypoints (k, n_arm) of a screw motion of the TCP to world pose ``target``, or None.
+
+        Waypoints every ``step`` (norm of the exponential coordinates, ~2 cm or ~1 deg) along
+        the screw from the current TCP pose to ``target``, each solved exactly (Newton steps
+        on the spatial Jacobian, starting from the previous waypoint), then time-parametrised.
+        """
+        qpos = np.array(qpos, dtype=np.float64)
+        self.model.compute_forward_kinematics(qpos)
+        start = self.model.get_link_pose(self.ee).to_transformation_matrix().astype(np.float64)
+        goal = (self.base_inv * target).to_transformation_matrix().astype(np.float64)
+        twist = self._log(goal @ np.linalg.inv(start))
+        path = [qpos[: self.n_arm].copy()]
+        n = int(np.ceil(np.linalg.norm(twist) / step))
+        if np.linalg.norm(twist) < 1e-4:
+            return np.array(path)
+        q = qpos
+        for k in range(1, n + 1):
+            q = self._ik_step(q, self._exp(twist * k / n) @ start)
+            if q is None or np.any(q < self.lower - 1e-3) or np.any(q > self.upper + 1e-3):
+                return None
+            path.append(q[: self.n_arm].copy())
+        return self._topp(np.array(path), time_step)
+
+    def _topp(self, path: np.ndarray, time_step: float) -> np.ndarray:
+        """mplib's TOPP: time-optimal parametrisation, sampled every ``time_step`` seconds."""
+        ss = np.linspace(0, 1, len(path))
+        instance = toppra.algorithm.TOPPRA(
+            [
+                toppra.constraint.JointVelocityConstraint(self.vel_limits),
+                toppra.constraint.JointAccelerationConstraint(self.acc_limits),
+            ],
+            toppra.SplineInterpolator(ss, path),
+            parametrizer="ParametrizeConstAccel",
+        )
+        trajectory = instance.compute_trajectory()
+        if trajectory is None:
+            return path
+        samples = np.linspace(0, trajectory.duration, int(trajectory.duration / time_step))
+        if len(samples) == 0:
+            return path[-1:]
+        return np.asarray(trajectory(samples))
+
+
+@dataclass
+class _Phase:
+    """One phase of a plan: a screw move to ``target()`` or a gripper action."""
+
+    name: str
+    kind: str  # "move" or "gripper"
+    gripper: float  # gripper command during the phase
+    target: Optional[Callable[[], sapien.Pose]] = None  # move: evaluated when the phase starts
+    steps: int = 6  # gripper: number of env steps
+    refine_steps: int = 0  # move: extra steps holding the last waypoint
+    # filled in when the phase starts
+    goal: Optional[sapien.Pose] = None
+    path: Optional[np.ndarray] = None
+    index: int = 0
+    length: int = 0
+
+
+@dataclass
+class _Plan:
+    phases: list[_Phase] = field(default_factory=list)
+    current: int = 0
+
+
+class SolutionPolicy:
+    """ManiSkill's motion-planning solution for the env's task, as a noisy-grasp act() policy.
+
+    Args:
+        env: a ManiSkill env (``num_envs=1``, CPU sim, ``control_mode="pd_joint_pos"``).
+        pos_sigma: std of the grasp's shift along world x and y, in metres.
+        yaw_sigma_deg: std of the grasp's turn about the world z axis, in degrees.
+        noise_seed: with the episode seed, seeds the noise draw.
+    """
+
+    TASKS = ("StackCube-v1", "PickCube-v1", "PegInsertionSide-v1", "PlugCharger-v1")
+
+    def __init__(self, env, pos_sigma: float, yaw_sigma_deg: float, noise_seed: int = 0):
+        self.env = env
+        self.base = env.unwrapped
+        self.task = self.base.spec.id
+        if self.task not in self.TASKS:
+            raise ValueError(f"No solution policy for {self.task!r}; available: {', '.join(self.TASKS)}")
+        if self.base.control_mode != "pd_joint_pos":
+            raise ValueError(f"SolutionPolicy needs control_mode='pd_joint_pos', got {self.base.control_mode!r}")
+        self.pos_sigma = float(pos_sigma)
+        self.yaw_sigma_deg = float(yaw_sigma_deg)
+        self.noise_seed = int(noise_seed)
+        self.n_arm = len(self.base.agent.arm_joint_names)
+        self._limit_scale = _LIMIT_SCALE.get(self.task, 0.9)
+        self._planner: Optional[_ScrewPlanner] = None
+        self.noise: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.grasp_pose: Optional[sapien.Pose] = None  # executed (noisy) grasp pose
+        self.clean_grasp_pose: Optional[sapien.Pose] = None
+        self.failed: Optional[str] = None  # set when a screw plan failed
+        self._plan = _Plan()
+        self._last_action: Optional[np.ndarray] = None
+        self._last_step: Optional[int] = None
+        self._done = True
+
+    # ------------------------------------------------------------------ setup
+    @property
+    def robot(self):
+        # looked up each time: a reconfiguring env.reset() builds a new robot articulation
+        return self.base.agent.robot
+
+    @property
+    def planner(self) -> _ScrewPlanner:
+        if self._planner is None or self._planner.robot is not self.robot:
+            self._planner = _ScrewPlanner(self.robot, MOVE_GROUP, self.n_arm, self._limit_scale)
+        else:
+            self._planner.base_inv = _sp(self.robot.pose).inv()
+        return self._planner
+
+    def _qpos(self) -> np.ndarray:
+        return self.robot.get_qpos().cpu().numpy()[0].astype(np.float64)
+
+    def _tcp(self) -> sapien.Pose:
+        return _sp(self.base.agent.tcp.pose)
+
+    def _screw(self, pose: sapien.Pose, qpos: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
+        """The solutions' ``move_to_pose_with_screw(dry_run=True)``: waypoints, None on failure."""
+        if qpos is None:
+            qpos = self._qpos()
+        for _ in range(2):  # the solutions try twice (deterministic here, kept for the record)
+            path = self.planner.plan_screw(pose, qpos, time_step=self.base.control_timestep)
+            if path is not None:
+                return path
+        return None
+
+    # ------------------------------------------------------------------ interface
+    def reset(self, seed: int) -> None:
+        """Draw this episode's grasp noise and lay out the plan (call right after env.reset)."""
+        rng = np.random.default_rng((self.noise_seed, int(seed)))
+        dx, dy = rng.normal(0.0, self.pos_sigma, size=2)
+        dyaw = rng.normal(0.0, self.yaw_sigma_deg)
+        self.noise = (float(dx), float(dy), float(dyaw))
+        self.failed = None
+        self._last_action = None
+        self._last_step = None
+        clean = getattr(self, f"_grasp_{self.task.split('-')[0]}")()
+        self.clean_grasp_pose = clean
+        self.grasp_pose = self._apply_noise(clean)
+        self._plan = _Plan(phases=getattr(self, f"_phases_{self.task.split('-')[0]}")())
+        self._done = False
+
+    @property
+    def done(self) -> bool:
+        return self._done
+
+    def act(self, obs=None) -> torch.Tensor:
+        step = int(self.base.elapsed_steps.reshape(-1)[0])
+        resumed = self._last_step is not None and step != self._last_step + 1
+        self._last_step = step
+        action = self._next_action(resumed)
+        self._last_action = action
+        return torch.as_tensor(action, dtype=torch.float32).reshape(1, -1)
+
+    # ------------------------------------------------------------------ execution
+    def _hold(self, resumed: bool) -> np.ndarray:
+        """After the plan: repeat the last target, or hold the current joints after a gap."""
+        if self._last_action is not None and not resumed:
+            return self._last_action
+        gripper = self._last_action[-1] if self._last_action is not None else OPEN
+        return np.hstack([self._qpos()[: self.n_arm], gripper])
+
+    def _next_action(self, resumed: bool) -> np.ndarray:
+        gap = resumed
+        plan = self._plan
+        while not self._done:
+            if plan.current >= len(plan.phases):
+                self._done = True
+                break
+            phase = plan.phases[plan.current]
+            if phase.path is None or (resumed and phase.index < phase.length):
+                if not self._start(phase, replan=phase.path is not None):
+                    self._done = True
+                    break
+                resumed = False
+            if phase.index < phase.length:
+                q = phase.path[min(phase.index, len(phase.path) - 1)]
+                phase.index += 1
+                return np.hstack([q, phase.gripper])
+            plan.current += 1
+        return self._hold(gap)
+
+    def _start(self, phase: _Phase, replan: bool = False) -> bool:
+        """Plan ``phase`` from the robot's current joints; False when planning failed."""
+        qpos = self._qpos()
+        if phase.kind == "gripper":
+            done = phase.index if replan else 0
+            phase.path = qpos[None, : self.n_arm].copy()
+            phase.length = phase.steps
+            phase.index = done
+            return True
+        if phase.goal is None:
+            phase.goal = phase.target()
+        path = self._screw(phase.goal, qpos)
+        if path is None:
+            self.failed = f"screw plan failed in phase {phase.name!r}"
+            return False
+        phase.path = np.asarray(path)
+        if len(phase.path) == 0:
+            phase.path = qpos[None, : self.n_arm].copy()
+        phase.length = len(phase.path) + phase.refine_steps
+        phase.index = 0
+        return True
+
+    def _apply_noise(self, pose: sapien.Pose) -> sapien.Pose:
+        dx, dy, dyaw = self.noise
+        q = qmult(axangle2quat([0.0, 0.0, 1.0], np.deg2rad(dyaw)), pose.q)
+        return sapien.Pose(p=np.asarray(pose.p) + np.array([dx, dy, 0.0]), q=q)
+
+    def _move(self, name, target, gripper=OPEN, refine_steps=0) -> _Phase:
+        return _Phase(name=name, kind="move", gripper=gripper, target=target, refine_steps=refine_steps)
+
+    def _grip(self, name, gripper, steps=6) -> _Phase:
+        return _Phase(name=name, kind="gripper", gripper=gripper, steps=steps)
+
+    def _target_closing(self) -> np.ndarray:
+        return self.base.agent.tcp.pose.to_transformation_matrix()[0, :3, 1].cpu().numpy()
+
+    # ------------------------------------------------------------------ StackCube
+    def _grasp_StackCube(self) -> sapien.Pose:
+        env = self.base
+        obb = get_actor_obb(env.cubeA)
+        approaching = np.array([0, 0, -1])
+        info = compute_grasp_info_by_obb(
+            obb, approaching=approaching, target_closing=self._target_closing(), depth=FINGER_LENGTH
+        )
+        grasp_pose = env.agent.build_grasp_pose(approaching, info["closing"], info["center"])
+        # the solution's search for a reachable grasp about the tool axis: 0, -0, +90, -90 deg
+        angles = np.repeat(np.arange(0, np.pi * 2 / 3, np.pi / 2), 2)
+        angles[1::2] *= -1
+        for angle in angles:
+            candidate = grasp_pose * sapien.Pose(q=euler2quat(0, 0, angle))
+            if self._screw(candidate) is not None:
+                return candidate
+        return grasp_pose
+
+    def _phases_StackCube(self) -> list[_Phase]:
+        env = self.base
+        grasp = self.grasp_pose
+        lift = {}
+
+        def lift_pose():
+            lift["pose"] = sapien.Pose([0, 0, 0.1]) * self._tcp()
+            return lift["pose"]
+
+        def align_pose():
+            goal = _sp(env.cubeB.pose) * sapien.Pose([0, 0, float(env.cube_half_size[2] * 2)])
+            offset = goal.p - _sp(env.cubeA.pose).p
+            start = lift["pose"] if "pose" in lift else lift_pose()
+            return sapien.Pose(start.p + offset, start.q)
+
+        return [
+            self._move("reach", lambda: grasp * sapien.Pose([0, 0, -0.05])),
+            self._move("grasp", lambda: grasp),
+            self._grip("close", CLOSED),
+            self._move("lift", lift_pose, CLOSED),
+            self._move("stack", align_pose, CLOSED),
+            self._grip("open", OPEN),
+        ]
+
+    # ------------------------------------------------------------------ PickCube
+    def _grasp_PickCube(self) -> sapien.Pose:
+        env = self.base
+        obb = get_actor_obb(env.cube)
+        approaching = np.array([0, 0, -1])
+        info = compute_grasp_info_by_obb(
+            obb, approaching=approaching, target_closing=self._target_closing(), depth=FINGER_LENGTH
+        )
+        # the solution grasps at the cube's centre (not the obb's surface point)
+        return env.agent.build_grasp_pose(approaching, info["closing"], _sp(env.cube.pose).p)
+
+    def _phases_PickCube(self) -> list[_Phase]:
+        env = self.base
+        grasp = self.grasp_pose
+        return [
+            self._move("reach", lambda: grasp * sapien.Pose([0, 0, -0.05])),
+            self._move("grasp", lambda: grasp),
+            self._grip("close", CLOSED),
+            self._move("goal", lambda: sapien.Pose(_sp(env.goal_site.pose).p, self._tcp().q), CLOSED),
+        ]
+
+    # ------------------------------------------------------------------ PegInsertionSide
+    def _grasp_PegInsertionSide(self) -> sapien.Pose:
+        env = self.base
+        obb = get_actor_obb(env.peg)
+        approaching = np.array([0, 0, -1])
+        info = compute_grasp_info_by_obb(
+            obb, approaching=approaching, target_closing=self._target_closing(), depth=FINGER_LENGTH
+        )
+        grasp_pose = env.agent.build_grasp_pose(approaching, info["closing"], info["center"])
+        half_length = env.peg_half_sizes[0, 0].item()
+        return grasp_pose * sapien.Pose([-max(0.05, half_length / 2 + 0.01), 0, 0])
+
+    def _phases_PegInsertionSide(self) -> list[_Phase]:
+        env = self.base
+        grasp = self.grasp_pose
+        half_length = env.peg_half_sizes[0, 0].item()
+        offset = sapien.Pose([-0.01 - half_length, 0, 0])
+        state = {}
+
+        def pre_insert():
+            # align the peg with the hole, from the peg's pose in the hand as it is now
+            goal = _sp(env.goal_pose)
+            state["insert"] = goal * _sp(env.peg.pose).inv() * self._tcp()
+            state["pre_insert"] = state["insert"] * offset
+            return state["pre_insert"]
+
+        def refine():
+            # the solution's correction: where the peg should be / where it is
+            delta = _sp(env.goal_pose) * offset * _sp(env.peg.pose).inv()
+            state["pre_insert"] = delta * state["pre_insert"]
+            return state["pre_insert"]
+
+        def insert():
+            # the solution's final push, insert_pose * Pose([0.05, 0, 0]): the peg 5 cm past the
+            # goal.  Taken from the refined pre-insert pose and along the peg's (= the hole's)
+            # axis: the TCP moves by  goal * [0.05, 0, 0] * (goal * offset)^-1  (see module doc)
+            goal = _sp(env.goal_pose)
+            return goal * sapien.Pose([0.05, 0, 0]) * (goal * offset).inv() * state["pre_insert"]
+
+        return [
+            self._move("reach", lambda: grasp * sapien.Pose([0, 0, -0.05])),
+            self._move("grasp", lambda: grasp),
+            self._grip("close", CLOSED),
+            self._move("pre_insert", pre_insert, CLOSED),
+            *[self._move(f"refine{i}", refine, CLOSED) for i in range(3)],
+            self._move("insert", insert, CLOSED),
+        ]
+
+    # ------------------------------------------------------------------ PlugCharger
+    def _grasp_PlugCharger(self) -> sapien.Pose:
+        env = self.base
+        obb = trimesh.primitives.Box(
+            extents=np.array(env._base_size) * 2,
+            transform=_sp(env.charger_base_pose).to_transformation_matrix(),
+        )
+        approaching = np.array([0, 0, -1])
+        target_closing = _sp(env.agent.tcp.pose).to_transformation_matrix()[:3, 1]
+        info = compute_grasp_info_by_obb(
+            obb, approaching=approaching, target_closing=target_closing, depth=FINGER_LENGTH
+        )
+        grasp_pose = env.agent.build_grasp_pose(approaching, info["closing"], info["center"])
+        return grasp_pose * sapien.Pose(q=euler2quat(0, np.deg2rad(15), 0))
+
+    def _phases_PlugCharger(self) -> list[_Phase]:
+        env = self.base
+        grasp = self.grasp_pose
+        state = {}
+
+        def pre_insert():
+            in_hand = _sp(env.charger.pose).inv() * self._tcp()
+            goal = _sp(env.goal_pose)
+            state["pre_insert"] = goal * sapien.Pose([-0.05, 0.0, 0.0]) * in_hand
+            state["insert"] = goal * in_hand
+            return state["pre_insert"]
+
+        return [
+            self._move("reach", lambda: grasp * sapien.Pose([0, 0, -0.05])),
+            self._move("grasp", lambda: grasp),
+            self._grip("close", CLOSED),
+            self._move("pre_insert", pre_insert, CLOSED),
+            self._move("pre_insert_settle", lambda: state["pre_insert"], CLOSED, refine_steps=5),
+            self._move("insert", lambda: state["insert"], CLOSED),
+        ]
+
+
+# ---------------------------------------------------------------------- factories
+def _task_id(env) -> str:
+    return env.unwrapped.spec.id
+
+
+def low(env) -> SolutionPolicy:
+    """The solution policy with the task's "low" grasp noise (policy alone ~75-85 % success)."""
+    return SolutionPolicy(env, *NOISE[_task_id(env)]["low"])
+
+
+def high(env) -> SolutionPolicy:
+    """The solution policy with the task's "high" grasp noise (policy alone ~50-65 % success)."""
+    return SolutionPolicy(env, *NOISE[_task_id(env)]["high"])
+
+
+def clean(env) -> SolutionPolicy:
+    """The solution policy without grasp noise."""
+    return SolutionPolicy(env, 0.0, 0.0)
+
+
+# ---------------------------------------------------------------------- calibration
+def run_episode(env, policy: SolutionPolicy, seed: int, max_steps: int = 300, extra_steps: int = 5) -> dict:
+    """Run the policy alone for one episode; success is info["success"] at the last step."""
+    env.reset(seed=seed)
+    policy.reset(seed)
+    info, steps, extra = {}, 0, 0
+    while steps < max_steps:
+        _, _, _, truncated, info = env.step(policy.act(None))
+        steps += 1
+        if policy.done:
+            extra += 1
+            if extra > extra_steps:
+                break
+        if bool(np.asarray(truncated).reshape(-1)[0]):
+            break
+    return dict(
+        seed=seed,
+        success=bool(info["success"].reshape(-1)[0]),
+        steps=steps,
+        noise=policy.noise,
+        failed=policy.failed,
+    )
+
+
+def calibrate(task: str, level: str, pos_sigma=None, yaw_sigma=None, noise_seed: int = 0,
+              seeds=CALIBRATION_SEEDS, verbose: bool = True) -> dict:
+    """Success of the policy alone over ``seeds`` at one noise level ("low", "high", "clean")."""
+    from ms_graspcorrect.envs import make_env
+
+    pos, yaw = (0.0, 0.0) if level == "clean" else NOISE[task][level]
+    pos = pos if pos_sigma is None else pos_sigma
+    yaw = yaw if yaw_sigma is None else yaw_sigma
+    env = make_env(task, max_episode_steps=300, control_mode="pd_joint_pos")
+    policy = SolutionPolicy(env, pos, yaw, noise_seed=noise_seed)
+    if verbose:
+        print(f"{task} level={level} pos_sigma={pos} m yaw_sigma={yaw} deg", flush=True)
+    wins, t0, failed = 0, time.time(), []
+    for seed in seeds:
+        t = time.time()
+        r = run_episode(env, policy, seed)
+        wins += r["success"]
+        if not r["success"]:
+            failed.append(seed)
+        dx, dy, dyaw = r["noise"]
+        if verbose:
+            print(
+                f"seed {seed:5d}  success={int(r['success'])}  steps={r['steps']:3d}  "
+                f"noise=({dx * 100:+.1f} cm, {dy * 100:+.1f} cm, {dyaw:+.1f} deg)  "
+                f"{time.time() - t:.2f} s" + (f"  [{r['failed']}]" if r["failed"] else ""),
+                flush=True,
+            )
+    env.close()
+    n = len(seeds)
+    result = dict(task=task, level=level, pos_sigma=pos, yaw_sigma=yaw, successes=wins, episodes=n,
+                  failed_seeds=failed, seconds_per_episode=(time.time() - t0) / max(n, 1))
+    print(f"SUMMARY {task} {level} pos={pos} yaw={yaw}: {wins}/{n} success, "
+          f"{result['seconds_per_episode']:.2f} s/episode", flush=True)
+    return result
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--task", default="StackCube-v1", choices=SolutionPolicy.TASKS + ("all",))
+    parser.add_argument("--level", default="low", choices=("low", "high", "clean", "all"))
+    parser.add_argument("--pos-sigma", type=float, help="override the level's position sigma (m)")
+    parser.add_argument("--yaw-sigma", type=float, help="override the level's yaw sigma (deg)")
+    parser.add_argument("--noise-seed", type=int, default=0)
+    parser.add_argument("--seeds", type=int, nargs="*", default=list(CALIBRATION_SEEDS))
+    parser.add_argument("--quiet", action="store_true", help="print only the summaries")
+    args = parser.parse_args(argv)
+    tasks = SolutionPolicy.TASKS if args.task == "all" else (args.task,)
+    levels = ("clean", "low", "high") if args.level == "all" else (args.level,)
+    for task in tasks:
+        for level in levels:
+            calibrate(task, level, args.pos_sigma, args.yaw_sigma, args.noise_seed, args.seeds,
+                      verbose=not args.quiet)
+
+
+if __name__ == "__main__":
+    main()
