@@ -65,7 +65,8 @@ def run(argv: list[str] | None = None) -> dict:
     args.out.mkdir(parents=True, exist_ok=True)
     env = make_env(args.task, render=True, max_episode_steps=400)
     ok_without, _, _, scene_without = _episode(env, None, args.seed)
-    hook = GraspCorrect(env, CorrectionConfig(log_dir=str(args.out / "log"), rerun_path=str(args.out / "correction.rrd")))
+    hook = GraspCorrect(env, CorrectionConfig(log_dir=str(args.out / "log"), rerun_path=str(args.out / "correction.rrd"),
+                                              detect="always", keep_images=True))
     ok_with, record, after, scene_with = _episode(env, hook, args.seed)
     hook.close()
     env.close()

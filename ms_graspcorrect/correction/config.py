@@ -55,7 +55,10 @@ class CorrectionConfig:
             scene exactly; on the GPU backend, which cannot pack, it falls back to ``full``.
             ``full``: ManiSkill's ``get_state_dict``. ``robot``: the joint positions only; o_t(g)-W
             is then rendered with the arm where it was and the objects where they are at t(g).
-        compose_goal: compose the goal image even when the route does not need it (for the record).
+        compose_goal: compose the goal image even when the route does not need it (for the record;
+            in the ``minimal`` correction, for the chosen grasp's contacts).
+        keep_images: keep each record's stage images in ``records`` after they were written (by
+            default they are dropped once logged, so that a long run's memory stays flat).
         max_corrections: per env and episode.
         log_dir: write corrections.jsonl and the stage images here.
         rerun_path: also write a rerun recording (.rrd) here.
@@ -83,6 +86,7 @@ class CorrectionConfig:
     close_steps: int = 8
     snapshot: str = "physx"
     compose_goal: bool = True
+    keep_images: bool = False
     max_corrections: int = 1
     log_dir: str | None = None
     rerun_path: str | None = None

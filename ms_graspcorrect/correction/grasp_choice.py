@@ -6,11 +6,13 @@ one, the task's grasp prior (:mod:`.grasp_prior`). A stable grasp that the prior
 (``policy-grasp-stable``).
 
 Otherwise it searches grasps near the policy's: turns about the approach axis (a 10 deg grid up
-to 40 deg, plus the exact turns that square the jaws with the object's axes or put them at the
-prior's yaw), and for each turn shifts on a 7.5 mm grid (and around the prior's median offsets,
-however far those are) in the hand's plane (30 mm each way), refined on
-a 2.5 mm grid around the three best. Among the stable ones the
-prior accepts it takes the nearest to the policy's grasp, by
+to 40 deg, plus the exact turns, up to 50 deg, that square the jaws with the object's axes or put
+them at the prior's yaw), times shifts in the hand's plane (a 7.5 mm grid 30 mm each way, and
+around the prior's median offsets however far), refined on a 2.5 mm grid around the three best.
+A candidate must pass with a margin: the friction coefficient times ``margin`` (0.6: a 10 deg
+cone), the patch's shortfall times ``margin``, and the prior's tolerances times ``prior_margin``
+(0.15: a correction the prior asked for lands near the demonstrations' median). Among those it
+takes the nearest to the policy's grasp, by
 
     cost = |shift across the closing line| / 5 mm + |shift along it| / 15 mm + |turn| / 10 deg
 
@@ -19,7 +21,8 @@ jaws centre the object that way anyway) before across it, and by a small turn be
 A grasp that is unstable only because it is too shallow is also lowered to the detector's depth
 (12 mm below the object's top, 15 mm above the support at least). Proposals from elsewhere (the
 detector's contacts, a GCBC action) are scored the same way and compete on the same cost, or,
-with ``prefer_proposal`` (a VLM chose them), win whenever they are stable and accepted.
+with ``prefer_proposal`` (a VLM chose them), win whenever they are stable and accepted; when the
+search found nothing, a proposal need only pass without the margins.
 """
 
 from __future__ import annotations
@@ -135,7 +138,8 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
         ar, _, okr = _verdict(model, frame, prior, refined, half_span, sc, c.margin, c.prior_margin)
         costr = np.where(okr, _cost(policy_tcp, refined, c), np.inf)
         k = int(np.argmin(costr))
-        best = ("minimal", refined[k], float(costr[k]), ar.summary(k))
+        if np.isfinite(costr[k]):
+            best = ("minimal", refined[k], float(costr[k]), ar.summary(k))
     n_cands = len(cands) + (len(refined) if best else 0)
 
     if callable(proposals):
@@ -189,7 +193,7 @@ def _aligning_turns(frame: ObjectFrame, model: ObjectModel, tcp: np.ndarray, pri
     if frame.period_deg is None:
         return np.zeros(0)
     yaw = float(grasp_features(frame, model, tcp[None])["yaw"][0])
-    period = min(frame.period_deg, 180.0)
+    period = min(frame.period_deg, prior.yaw_period if prior is not None else 180.0, 180.0)
     targets = [prior.yaw[0]] if prior is not None and prior.yaw is not None else list(np.arange(0, period, 90.0))
     # The turn sign: rotating the pose about its approach axis turns the closing axis by -deg when
     # the approach points down (z into the table), +deg when it points up.

@@ -3,8 +3,8 @@
 This is the offline stand-in for what a VLM reads from the instruction (the paper's grasp-guided
 prompting): a peg is held behind its centre for an insertion, a cube at its centre for a stack.
 The object's frame comes from perception only (:class:`ObjectFrame`, from an
-:class:`~.stability.ObjectModel`): the principal axes of the visible points seen along the
-approach, their extents, the shape's symmetry (round, square: 90 deg, elongated: 180 deg) and,
+:class:`~.stability.ObjectModel`): the sides of the minimum-area rectangle of the visible points
+seen along the approach, their extents, the shape's symmetry (round, square: 90 deg, elongated: 180 deg) and,
 where the two ends of the long axis differ in brightness (a peg's coloured head), its polarity.
 
 A grasp is described by three features in that frame:
@@ -145,7 +145,7 @@ class GraspPrior:
             ok &= np.abs(across - mean) <= scale * max(self.across[1], FLOORS["across"])
             ok &= np.abs(features["along"] - self.along[0]) <= scale * max(self.along[1], FLOORS["along"])
         if self.yaw is not None and frame.period_deg is not None:
-            period = min(frame.period_deg, 180.0)
+            period = min(frame.period_deg, self.yaw_period, 180.0)
             diff = np.abs(np.mod(features["yaw"] - self.yaw[0] + period / 2, period) - period / 2)
             ok &= diff <= scale * max(self.yaw[1], FLOORS["yaw"])
         return ok

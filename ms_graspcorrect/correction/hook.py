@@ -31,6 +31,7 @@ images, and optionally to a rerun recording.
 from __future__ import annotations
 
 import time
+import traceback
 from collections import deque
 
 import gymnasium as gym
@@ -74,6 +75,9 @@ class GraspCorrect(gym.Wrapper):
         self.config = c = config or CorrectionConfig()
         u = env.unwrapped
         check_control_mode(env)
+        if c.blocking and u.num_envs > 1:
+            raise ValueError("blocking=True runs one env's correction inside step(), which a batch of envs shares; "
+                             "use blocking=False with num_envs > 1, or make_vector_env (a hook per env)")
         if HAND_CAMERA not in u.scene.sensors:
             raise ValueError(f"GraspCorrect needs the hand camera {HAND_CAMERA!r}: make the env with "
                              f"robot_uids='panda_wristcam' (it has {sorted(u.scene.sensors)})")
@@ -104,6 +108,10 @@ class GraspCorrect(gym.Wrapper):
         self._last_open = torch.ones(b)
 
     def reset(self, **kwargs):
+        for b, rec in enumerate(self._active):  # a correction the episode's end cut off
+            if rec is not None:
+                rec.outcome, rec.executed_steps = "interrupted", int(self._queue_pos[b])
+                self._log(rec)
         obs, info = self.env.reset(**kwargs)
         self._episode += 1
         self._reset_buffers()
@@ -206,14 +214,20 @@ class GraspCorrect(gym.Wrapper):
     def _start(self, b: int, action: torch.Tensor, frame, between: dict) -> CorrectionRecord:
         rec = CorrectionRecord(env=b, episode=self._episode, step=self._t, route=self.route.name)
         t_all = time.perf_counter()
+        error = None
         try:
             plan = self._correct(b, action, rec, frame, between)
-        except Exception as e:  # any stage failing keeps the policy's grasp
+        except TimeoutError:  # _stage set the reason
             plan = None
-            rec.reason = rec.reason or f"{type(e).__name__}: {e}"
+        except (ValueError, RuntimeError, OSError) as e:  # an expected stage failure: the policy's grasp goes ahead
+            plan = None
+            rec.reason = f"{rec.reason}; {type(e).__name__}: {e}" if rec.reason else f"{type(e).__name__}: {e}"
+        except Exception as e:  # a bug: still fail safe, but say so (outcome "error")
+            plan, error = None, e
+            rec.reason = f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=6)}"
         rec.seconds["total"] = round(time.perf_counter() - t_all, 4)
         if plan is None:
-            rec.outcome = "kept-policy-grasp"
+            rec.outcome = "error" if error is not None else "kept-policy-grasp"
             self._log(rec)
         else:
             self._queue[b], self._queue_pos[b], self._active[b] = plan, 0, rec
@@ -278,7 +292,12 @@ class GraspCorrect(gym.Wrapper):
                 return None
             corrected = choice.pose
             half = choice.chosen.get("width_mm", 0.0) / 2000  # the pads where they close on the object
-            rec.contacts = (corrected[:3, 3] + np.outer([-1.0, 1.0], corrected[:3, 1]) * half).round(5).tolist()
+            pads = corrected[:3, 3] + np.outer([-1.0, 1.0], corrected[:3, 1]) * half
+            rec.contacts = pads.round(5).tolist()
+            if c.compose_goal and rec.goal_ok is None:  # stage 2 for the record: the goal image of the chosen grasp
+                t0 = time.perf_counter()
+                self._compose(rec, stages, pads)
+                self._stage(rec, "goal", t0)
         t0 = time.perf_counter()
         rec.corrected_tcp = corrected.round(5).tolist()
         rec.shift_mm = round(float(np.linalg.norm(corrected[:3, 3] - tcp[:3, 3])) * 1000, 2)
@@ -323,13 +342,7 @@ class GraspCorrect(gym.Wrapper):
                 rec.contacts = contacts.round(5).tolist()
             if self.route.needs_goal_image or c.compose_goal:
                 t0 = time.perf_counter()
-                frame, seg = st["frame"], st["frame"].segmentation[0]
-                goal = self.composer.compose(frame, contacts, st["tcp"], seg == st["target_id"],
-                                             np.isin(seg, robot_segmentation_ids(self.env)),
-                                             pre_frame=st["pre"], pre_object_mask=st["pre"].segmentation[0] == st["target_id"])
-                rec.goal_ok, rec.goal_reason = goal.ok, goal.reason
-                if goal.ok:
-                    rec.images.update(goal=goal.rgb, background=goal.background)
+                goal = self._compose(rec, st, contacts)
                 self._stage(rec, "goal", t0)
             if self.route.needs_goal_image and not goal.ok:
                 rec.reason = f"no goal image: {goal.reason}"
@@ -343,10 +356,22 @@ class GraspCorrect(gym.Wrapper):
         self._stage(rec, "route", t0)
         return pose
 
+    def _compose(self, rec: CorrectionRecord, st: dict, contacts: np.ndarray):
+        frame, seg = st["frame"], st["frame"].segmentation[0]
+        goal = self.composer.compose(frame, contacts, st["tcp"], seg == st["target_id"],
+                                     np.isin(seg, robot_segmentation_ids(self.env)),
+                                     pre_frame=st["pre"], pre_object_mask=st["pre"].segmentation[0] == st["target_id"])
+        rec.goal_ok, rec.goal_reason = goal.ok, goal.reason
+        if goal.ok:
+            rec.images.update(goal=goal.rgb, background=goal.background)
+        return goal
+
     # ------------------------------------------------------------------ records
     def _log(self, rec: CorrectionRecord) -> None:
-        self.records.append(rec)
         self.writer.write(rec)
+        if not self.config.keep_images:
+            rec.images = {}  # written (or not asked for): drop them, so that records stay small
+        self.records.append(rec)
 
     def close(self):
         self.writer.close()

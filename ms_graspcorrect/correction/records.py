@@ -20,7 +20,7 @@ class CorrectionRecord:
     episode: int
     step: int
     route: str
-    outcome: str = "pending"  # corrected | kept-policy-grasp | pending
+    outcome: str = "pending"  # corrected | kept-policy-grasp | interrupted | error | pending
     reason: str = ""
     seconds: dict = field(default_factory=dict)
     vlm_calls: int = 0

@@ -11,14 +11,18 @@ names the first that fails):
 1. ``nothing-between-jaws``: at least ``min_points`` object points lie in the slab;
 2. ``too-wide``: the contacts' width along y (outermost slab points) fits the jaws' span less a
    margin;
-3. ``not-antipodal``: each jaw's contact face, fitted as a line y(x) through the slab's extreme
-   points across the pad, is turned from the pad by at most the friction cone's half-angle
-   atan(mu) (mu = 0.3: SAPIEN's default friction, 16.7 deg). Past it the object slides and turns
-   in the closing hand, so it ends up in the hand crooked;
+3. ``not-antipodal``: at each jaw, the outline's direction at the first touch of each bin across
+   the pad (median over the bins the pad touches, corners left out) is turned from the pad by
+   at most the friction cone's half-angle atan(mu) (mu = 0.3: SAPIEN's default friction,
+   16.7 deg). Past it the object slides and turns in the closing hand, so it ends up in the hand
+   crooked;
 4. ``patch-off-object``: each pad's width is covered by the object over at least ``min_patch``
-   (the contact patch is on the object, not past its end or its corner);
+   (the contact patch is on the object, not past its end or its corner), counted over the part
+   of the pad the view can tell about (not where a finger or the image's border cuts the
+   outline);
 5. ``too-shallow``: the pads overlap the object's height (top from the view, bottom at the
-   support) by at least ``min_overlap``, and the fingertips stay above the support;
+   support) by at least ``min_overlap``, and the TCP is at least ``min_tcp_height`` above the
+   support;
 6. ``off-centre-torque``: the visible centroid is within ``max_lever`` of the object's half-extent
    from the closing line, so that gravity's torque about that line stays small (ManiSkill's
    peg solution grasps at 0.5 of the half-length; a grasp past 0.8 of it swings). Checked only
@@ -94,6 +98,7 @@ class ObjectModel:
     straight: np.ndarray  # (N,) bool: the outline is a straight face there (not a corner)
     complete: bool = True  # the whole object is in view: its mask touches neither the image's border nor an occluder
     area: float = 0.0  # m^2 seen along the camera axis: each mask pixel's footprint at its depth
+    hidden_edge: np.ndarray | None = None  # (N,) bool: the mask's boundary where a finger or the image's border cuts it
 
     @classmethod
     def from_view(cls, view: ObjectView, occluder: np.ndarray | None = None, layer_z: float = 0.005,
@@ -122,16 +127,29 @@ class ObjectModel:
             layer = mask
         l8 = layer.astype(np.uint8)
         edge_px = layer & ~cv2.erode(l8, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE).astype(bool)
+        # Outline pixels next to an occluder in front of the object (a finger over its edge) or
+        # the image's border are where the view stops, not where the object does: hidden edges.
+        near_depth = float(np.percentile(view.depth[mask], 5))
+        front = np.zeros_like(mask)
+        if occluder is not None:
+            front = occluder & (view.depth > 0) & (view.depth < near_depth - 0.005)
+        stop = cv2.dilate(front.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        stop[:2], stop[-2:], stop[:, :2], stop[:, -2:] = True, True, True, True
+        hidden_px = edge_px & stop
+        edge_px = edge_px & ~stop
         index = -np.ones(mask.shape, int)
         index[ys, xs] = np.arange(len(xs))
         e_idx = index[edge_px]
-        i_idx = index[layer & ~edge_px]
+        h_idx = index[hidden_px]
+        i_idx = index[layer & ~edge_px & ~hidden_px]
         if len(i_idx) > max_interior:
             i_idx = i_idx[np.linspace(0, len(i_idx) - 1, max_interior).astype(int)]
-        sel = np.r_[e_idx, i_idx]
+        sel = np.r_[e_idx, h_idx, i_idx]
         pts = pts_all[sel]
         edge = np.zeros(len(sel), bool)
         edge[: len(e_idx)] = True
+        hidden_edge = np.zeros(len(sel), bool)
+        hidden_edge[len(e_idx): len(e_idx) + len(h_idx)] = True
         tangent, straight = np.zeros((len(pts), 2)), np.zeros(len(pts), bool)
         e = pts[edge, :2]
         if len(e) >= 3:
@@ -147,14 +165,12 @@ class ObjectModel:
         m8 = mask.astype(np.uint8)
         ring = cv2.dilate(m8, np.ones((3, 3), np.uint8)).astype(bool) & ~mask
         border = mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any()
-        # Hidden: an occluder next to the mask and in front of the object there.
-        near_depth = float(np.percentile(view.depth[mask], 5))
-        hidden = occluder is not None and bool((ring & occluder & (view.depth > 0) & (view.depth < near_depth - 0.005)).any())
+        hidden = bool((ring & front).any())  # an occluder next to the mask and in front of the object
         fx, fy = float(view.intrinsic[0, 0]), float(view.intrinsic[1, 1])
         area = float((view.depth[mask].astype(np.float64) ** 2).sum() / (fx * fy))
         ys, xs = ys[sel], xs[sel]
         return cls(pts, view.rgb[ys, xs].astype(np.float64), centroid, edge, tangent, straight,
-                   complete=not (border or hidden), area=area)
+                   complete=not (border or hidden), area=area, hidden_edge=hidden_edge)
 
 
 @dataclass
@@ -238,7 +254,16 @@ def assess(model: ObjectModel, poses: np.ndarray, half_span: float,
         nf = flat.sum(1)
         med = np.sort(np.where(flat, ang, np.inf), axis=1)[np.arange(len(poses)), np.maximum(nf - 1, 0) // 2]
         face_deg = np.maximum(face_deg, np.where(nf > 0, med, np.where(use.any(1), 45.0, 90.0)))
-    patch = np.minimum(face_lo.sum(1), face_hi.sum(1)) / c.bins
+    # The patch: the share of the pad's bins touched, among the bins the view can tell about (a
+    # bin holding a hidden edge, where a finger or the image's border cuts the outline, cannot).
+    unknown = np.zeros((len(poses), c.bins), bool)
+    if model.hidden_edge is not None and model.hidden_edge.any():
+        hid = (np.abs(qx) <= c.pad_half_width) & (np.abs(qy) <= half_span) & model.hidden_edge[None]
+        for j in range(c.bins):
+            unknown[:, j] = (hid & (qx >= edges[j]) & (qx <= edges[j + 1])).any(1)
+    known = np.maximum(c.bins - unknown.sum(1), 0)
+    touched = np.minimum((face_lo & ~unknown).sum(1), (face_hi & ~unknown).sum(1))
+    patch = np.where(known > 0, touched / np.maximum(known, 1), 1.0)
 
     # Height overlap of the pads with the object, along the approach.
     tip = c.pad_half_length

@@ -3,7 +3,8 @@
 Conditions:
 
 - ``without``: the policy alone;
-- ``with``: wrapped in :class:`GraspCorrect` (offline detection, goal image, geometric action);
+- ``with``: wrapped in :class:`GraspCorrect` with its defaults (the keep-or-correct gate, the
+  minimal correction, the task's packaged grasp prior; no goal image is composed);
 - ``oracle``: wrapped, but the corrected pose is the task's reference stable grasp (the same
   execution, the best grasp a correction could pick);
 - ``with-<ablation>``: ``with`` with a detection ablation of the paper's Table 3
@@ -102,7 +103,7 @@ def run_episode(env, hook: GraspCorrect | None, policy, seed: int, max_steps: in
                    step=r["step"], seconds=r["seconds"], vlm_calls=r["vlm_calls"],
                    policy_grasp=r.get("policy_grasp"), chosen_grasp=r.get("chosen_grasp"))
     elif hook is not None:
-        row.update(outcome="not-triggered")
+        row.update(outcome="interrupted" if records else "not-triggered")
     return row
 
 

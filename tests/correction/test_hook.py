@@ -184,7 +184,7 @@ def test_trigger_waits_for_the_grasp(state_env):
     """No correction fires while the jaws are open and approaching, and none after they closed
     (with the joint-only snapshots)."""
     env = state_env("StackBlocks-v1")
-    hooked = GraspCorrect(env, CorrectionConfig(route="oracle", compose_goal=False, snapshot="robot"))
+    hooked = GraspCorrect(env, CorrectionConfig(route="oracle", compose_goal=False, snapshot="robot", keep_images=True))
     expert = ScriptedExpert(env, noise=GraspNoise())
     hooked.reset(seed=5)
     expert.reset(5)
@@ -204,7 +204,7 @@ def test_packed_physx_snapshot_renders_the_same_pre_grasp_frame_as_the_state_dic
     env = state_env("StackBlocks-v1")
     images, after = {}, {}
     for mode in ("physx", "full"):
-        hooked = GraspCorrect(env, CorrectionConfig(route="oracle", compose_goal=False, snapshot=mode))
+        hooked = GraspCorrect(env, CorrectionConfig(route="oracle", compose_goal=False, snapshot=mode, keep_images=True))
         assert hooked.snapshot == mode
         records, _, tcps = run(env, hooked, seed=6, extra_steps=0)
         assert [r["outcome"] for r in records] == ["pending", "corrected"]
