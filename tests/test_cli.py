@@ -31,4 +31,6 @@ def test_evaluate_summarize_only_runs_as_the_console_would(tmp_path):
     (tmp_path / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     assert evaluate_correction.main(["--summarize-only", "--out", str(tmp_path)]) is None
     table = (tmp_path / "summary.md").read_text()
-    assert "| expert | with | 100.0 ± 0.0 |" in table and "1.00" in table.splitlines()[-1]
+    assert "| expert | with | 100.0 ± 0.0 |" in table
+    assert any("gap closed, on the averages" in line and "1.00" in line for line in table.splitlines())
+    assert "| PickCube-v1 | expert | with | 1 | 0 | 0 | 0 |" in table  # failure -> success, counted

@@ -9,7 +9,7 @@ Otherwise it searches grasps near the policy's: turns about the approach axis (a
 to 40 deg, plus the exact turns, up to 50 deg, that square the jaws with the object's axes or put
 them at the prior's yaw), times shifts in the hand's plane (a 7.5 mm grid 30 mm each way, and
 around the prior's median offsets however far), refined on a 2.5 mm grid around the three best.
-A candidate must pass with a margin: the friction coefficient times ``margin`` (0.6: a 10 deg
+A candidate must pass with a margin: the friction coefficient times ``margin`` (0.6: a 35 deg
 cone), the patch's shortfall times ``margin``, and the prior's tolerances times ``prior_margin``
 (0.15: a correction the prior asked for lands near the demonstrations' median). Among those it
 takes the nearest to the policy's grasp, by

@@ -13,9 +13,10 @@ names the first that fails):
    margin;
 3. ``not-antipodal``: at each jaw, the outline's direction at the first touch of each bin across
    the pad (median over the bins the pad touches, corners left out) is turned from the pad by
-   at most the friction cone's half-angle atan(mu) (mu = 0.3: SAPIEN's default friction,
-   16.7 deg). Past it the object slides and turns in the closing hand, so it ends up in the hand
-   crooked;
+   at most the friction cone's half-angle atan(mu). mu = 1.15: ManiSkill's Panda fingers are
+   made of a "gripper" material of friction 2.0, objects of SAPIEN's default 0.3, and PhysX
+   averages the two (a 49 deg cone). Past it the object slides and turns in the closing hand,
+   so it ends up in the hand crooked;
 4. ``patch-off-object``: each pad's width is covered by the object over at least ``min_patch``
    (the contact patch is on the object, not past its end or its corner), counted over the part
    of the pad the view can tell about (not where a finger or the image's border cuts the
@@ -48,12 +49,15 @@ REASONS = ("nothing-between-jaws", "too-wide", "not-antipodal", "patch-off-objec
 
 @dataclass(frozen=True)
 class StabilityConfig:
-    """The model's constants (Panda hand; SAPIEN's default friction).
+    """The model's constants (ManiSkill's Panda hand and materials).
 
     Attributes:
         pad_half_width: half the finger pad's width along x (m).
         pad_half_length: half the pad's length along the approach (m); the pads' centre is the TCP.
         friction: Coulomb friction coefficient of pad and object; the cone is atan(friction).
+            ManiSkill's Panda pads: 2.0, objects: 0.3, PhysX's average combine: 1.15.
+        patch_reach_deg: a pad's bin counts as touching when its first contact lies within what a
+            face turned this far could reach across the pad (plus 2 mm of pixel noise).
         min_points: object points needed in the jaw slab.
         width_margin: the contacts' width must be this much (m) below the jaws' span.
         min_patch: share of each pad's width the object must cover.
@@ -69,7 +73,8 @@ class StabilityConfig:
 
     pad_half_width: float = 0.009
     pad_half_length: float = 0.0095
-    friction: float = 0.3
+    friction: float = 1.15
+    patch_reach_deg: float = 15.0
     min_points: int = 8
     width_margin: float = 0.003
     min_patch: float = 0.5
@@ -234,10 +239,10 @@ def assess(model: ObjectModel, poses: np.ndarray, half_span: float,
         lo_b[:, j], hi_b[:, j] = lo_v.min(1), hi_v.max(1)
     occupied = np.isfinite(lo_b)
     lo_b, hi_b = np.where(occupied, lo_b, 0.0), np.where(occupied, hi_b, 0.0)
-    # The bins the pad touches: their extreme lies within what a face inside the friction cone
+    # The bins the pad touches: their extreme lies within what a face turned by patch_reach_deg
     # could reach across the pad (plus 2 mm of pixel noise) from the first contact. The others
     # hang past the object's end or corner.
-    reach = 2 * c.pad_half_width * math.tan(math.radians(c.cone_deg)) + 0.002
+    reach = 2 * c.pad_half_width * math.tan(math.radians(c.patch_reach_deg)) + 0.002
     face_lo = occupied & (lo_b - y_lo[:, None] <= reach)
     face_hi = occupied & (y_hi[:, None] - hi_b <= reach)
     # The face's turn where each jaw touches: the median, over the touching bins, of the

@@ -13,23 +13,26 @@ from tests.correction.synthetic_view import box_view, top_down_tcp
 
 CUBE = dict(length=0.04, width=0.04, height=0.04)
 PEG = dict(length=0.2, width=0.04, height=0.04)
+BAR = dict(length=0.2, width=0.02, height=0.04)  # thin enough to be closed on far past the cone
 
 
 def model_of(**box) -> ObjectModel:
     return ObjectModel.from_view(box_view(**box))
 
 
-@pytest.mark.parametrize("turn, shift, stable, reason", [
-    (0, 0.0, True, ""), (10, 0.01, True, ""), (25, 0.0, False, "not-antipodal"),
-    (45, 0.0, False, "not-antipodal"), (0, 0.035, False, "nothing-between-jaws"), (0, 0.018, False, "off-centre-torque"),
+@pytest.mark.parametrize("box, turn, shift, stable, reason", [
+    (CUBE, 0, 0.0, True, ""), (CUBE, 10, 0.01, True, ""), (CUBE, 30, 0.0, True, ""),
+    (BAR, 55, 0.0, False, "not-antipodal"), (CUBE, 0, 0.035, False, "nothing-between-jaws"),
+    (CUBE, 0, 0.018, False, "off-centre-torque"),
 ])
-def test_stability_model_on_a_cube(turn, shift, stable, reason):
-    """Closing across a 4 cm cube: square and centred holds; past the friction cone (16.7 deg),
-    on a corner, beside the cube or at its very edge it does not."""
-    a = assess(model_of(**CUBE), top_down_tcp(shift, 0.0, 0.02, 90 + turn)[None], half_span=0.04)
+def test_stability_model(box, turn, shift, stable, reason):
+    """Closing across a 4 cm cube: square, turned inside the friction cone (49 deg with
+    ManiSkill's Panda pads) and centred holds; beside the cube or at its very edge it does not,
+    nor across a thin bar turned past the cone."""
+    a = assess(model_of(**box), top_down_tcp(shift, 0.0, 0.02, 90 + turn)[None], half_span=0.04)
     assert bool(a.stable[0]) is stable and a.reason[0] == reason, a.summary(0)
     if stable or reason == "not-antipodal":
-        assert a.face_deg[0] == pytest.approx(min(turn, 45), abs=5)
+        assert a.face_deg[0] == pytest.approx(turn, abs=5)
 
 
 def test_too_shallow_and_too_wide_grasps_are_unstable():
@@ -44,22 +47,23 @@ def test_the_gate_keeps_a_stable_grasp_and_corrects_only_the_turn():
     m = model_of(**CUBE)
     kept = choose_grasp(m, top_down_tcp(0.008, 0.005, 0.02, 95), half_span=0.04)
     assert kept.keep and kept.reason == "policy-grasp-stable"
-    fixed = choose_grasp(m, top_down_tcp(0.008, 0.0, 0.02, 90 + 30), half_span=0.04)
+    bar = model_of(**BAR)
+    fixed = choose_grasp(bar, top_down_tcp(0.008, 0.0, 0.02, 90 + 55), half_span=0.04)
     assert not fixed.keep and fixed.reason == "policy grasp not-antipodal"
-    turn = np.degrees(np.arccos(np.clip(fixed.pose[:3, 1] @ top_down_tcp(0, 0, 0, 120)[:3, 1], -1, 1)))
-    assert 13 <= turn <= 31  # turned back inside the cone (or square), not further
-    assert np.linalg.norm(fixed.pose[:2, 3] - [0.008, 0.0]) < 0.006  # and hardly moved
+    turn = np.degrees(np.arccos(np.clip(fixed.pose[:3, 1] @ top_down_tcp(0, 0, 0, 145)[:3, 1], -1, 1)))
+    assert 20 <= turn <= 56  # turned back inside the cone (or square), not further
+    assert np.linalg.norm(fixed.pose[:2, 3] - [0.008, 0.0]) < 0.01  # and hardly moved
 
 
 def test_without_a_prior_a_long_object_is_not_regrasped_at_its_centre():
-    """A peg held half a half-length behind its centre, turned 25 deg: the correction squares
-    the jaws and stays where the policy held it along the peg."""
-    m = model_of(**PEG)
-    policy = top_down_tcp(-0.05, 0.0, 0.02, 90 + 25)
+    """A bar held half a half-length behind its centre, turned 55 deg: the correction turns the
+    jaws back inside the cone and stays where the policy held it along the bar."""
+    m = model_of(**BAR)
+    policy = top_down_tcp(-0.05, 0.0, 0.02, 90 + 55)
     choice = choose_grasp(m, policy, half_span=0.04)
     assert not choice.keep and choice.chosen["source"] == "minimal"
-    assert abs(choice.pose[0, 3] - (-0.05)) < 0.01, choice.pose[:3, 3]  # not moved to x = 0
-    assert choice.chosen["face_deg"] <= 16.7
+    assert abs(choice.pose[0, 3] - (-0.05)) < 0.012, choice.pose[:3, 3]  # not moved to x = 0
+    assert choice.chosen["face_deg"] <= 35
 
 
 def test_a_prior_moves_a_centre_grasp_to_where_the_demonstrations_grasp():
@@ -110,10 +114,10 @@ def test_object_frame_from_perception():
 def test_a_vlm_proposal_is_checked_by_the_same_model():
     """A VLM's contacts win when stable (they carry the instruction's intent), and are passed
     over for the nearest stable grasp when not."""
-    m = model_of(**PEG)
-    policy = top_down_tcp(0.02, 0.0, 0.02, 90 + 30)  # turned past the cone: corrected
+    m = model_of(**BAR)
+    policy = top_down_tcp(0.02, 0.0, 0.02, 90 + 55)  # turned past the cone: corrected
     good = top_down_tcp(-0.03, 0.0, 0.02, 90)
-    bad = top_down_tcp(0.0, 0.0, 0.02, 90 + 40)
+    bad = top_down_tcp(0.0, 0.0, 0.02, 90 + 58)
     chosen = choose_grasp(m, policy, 0.04, proposals=[("vlm", good)], prefer_proposal=True)
     assert chosen.chosen["source"] == "vlm" and np.allclose(chosen.pose, good)
     called = []
