@@ -97,7 +97,7 @@ def run(argv: list[str] | None = None) -> dict:
     print(f"\n{args.task} seed {args.seed}: correction {record['outcome']}"
           + (f": {record['reason']}" if record["reason"] else ""))
     print("stage seconds:", json.dumps(record["seconds"]))
-    print(f"detected contacts (world, m): {record['contacts']}")
+    print(f"contacts of the executed grasp (world, m): {record['contacts']}")
     print(f"goal image: {'made' if record['goal_ok'] else 'none: ' + record['goal_reason']}; "
           f"grasp moved {record['shift_mm']} mm, turned {record['turn_deg']} deg")
     print(table)

@@ -36,9 +36,11 @@ from .stability import ObjectModel
 
 PRIOR_DIR = Path(__file__).parent / "priors"
 #: Tolerance floors: a demonstration set that always grasps the same way still admits these.
-#: ``along`` is loose: closing jaws push the object to their centre that way, so an offset along
+#: ``yaw``: with the Panda pads' 49 deg friction cone a grasp turned 30 deg still holds, and a
+#: policy that re-aligns from the object's observed pose absorbs the turn (12 deg re-grasped
+#: grasps that held; checked on development seeds, docs/results.md). ``along`` is loose: closing jaws push the object to their centre that way, so an offset along
 #: the closing axis only matters once the object no longer fits between the open jaws.
-FLOORS = dict(yaw=12.0, across=0.25, along=1.0)
+FLOORS = dict(yaw=30.0, across=0.25, along=1.0)
 
 
 @dataclass

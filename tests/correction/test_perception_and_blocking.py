@@ -126,3 +126,38 @@ def test_blocking_mode_gives_the_waiting_loops_outcome(state_env):
     assert blocking[3] == done_b[0]["executed_steps"] and waiting[3] == 0
     assert waiting[1] == blocking[1]
     np.testing.assert_allclose(waiting[2], blocking[2], atol=3e-3)
+
+
+def test_record_episode_inside_the_blocking_hook_records_what_was_executed(tmp_path):
+    """``GraspCorrect(RecordEpisode(env), blocking=True)``: ManiSkill's recorder sees every env
+    step with the action actually sent, the hook's included, so replaying the recorded actions
+    in a fresh env ends as the live run did."""
+    import h5py
+    from mani_skill.utils.wrappers.record import RecordEpisode
+
+    from ms_graspcorrect.envs import make_env
+
+    env = make_env("StackCube-v1", max_episode_steps=200)
+    recorder = RecordEpisode(env, str(tmp_path), trajectory_name="traj", save_video=False, save_on_reset=False)
+    hooked = GraspCorrect(recorder, CorrectionConfig(compose_goal=False, blocking=True))
+    expert = ScriptedExpert(env, noise=GraspNoise())
+    hooked.reset(seed=1)
+    expert.reset(1)
+    records, steps, info = [], 0, {}
+    for _ in range(expert.horizon + 10):
+        _, _, _, _, info = hooked.step(expert.act())
+        records += info.get("graspcorrect", [])
+        steps += int(info.get("graspcorrect_substeps", 1))
+    live = bool(info["success"][0])
+    recorder.flush_trajectory()
+    recorder.close()
+    assert any(r["outcome"] == "corrected" for r in records)
+    with h5py.File(tmp_path / "traj.h5") as f:
+        actions = f["traj_0"]["actions"][:]
+    assert len(actions) == steps  # every sub-step, not one per call
+    replay = make_env("StackCube-v1", max_episode_steps=200)
+    replay.reset(seed=1)
+    for a in actions:
+        _, _, _, _, rinfo = replay.step(a[None])
+    assert bool(rinfo["success"][0]) == live
+    replay.close()
