@@ -107,8 +107,9 @@ def trajectory_grasps(h5_path: str | Path, env, window: int = PRE_GRASP_WINDOW,
                 pre = capture(env, [HAND_CAMERA])[HAND_CAMERA][0]
                 mask = pre.segmentation[0] == seg
                 if mask.sum() >= 12:
-                    robot = np.isin(pre.segmentation[0], robot_segmentation_ids(env))
-                    out.append((ObjectModel.from_view(ObjectView.from_frame(pre, mask), occluder=robot, layer_z=tcp[2, 3] - 0.0095), tcp,
+                    model = ObjectModel.before_grasp(ObjectView.from_frame(pre, mask), pre.segmentation[0],
+                                                     robot_segmentation_ids(env), tcp)
+                    out.append((model, tcp,
                                 dict(episode_id=ep["episode_id"], step=int(t))))
                 break
     return out

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -231,7 +232,7 @@ def fit_prior(samples: list[tuple[ObjectModel, np.ndarray]], task: str, source: 
     def stat(v, floor):
         return round(float(np.median(v)), 4), round(max(3 * _robust_std(v), floor), 4)
 
-    kinds = {str(f.period_deg): sum(1 for g in frames if g.period_deg == f.period_deg) for f in frames}
+    kinds = dict(Counter(str(f.period_deg) for f in frames))
     return GraspPrior(task=task, yaw=yaw, yaw_period=period, across=stat(across, FLOORS["across"]),
                       along=stat(along, FLOORS["along"]), signed=signed, samples=len(samples), source=source,
                       notes=dict(symmetry_counts=kinds, floors=FLOORS, complete_views=len(whole) if any(complete) else 0,

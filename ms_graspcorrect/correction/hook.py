@@ -262,8 +262,7 @@ class GraspCorrect(gym.Wrapper):
 
         t0 = time.perf_counter()
         half_span = float(u.agent.robot.get_qpos()[b, -2:].mean())
-        model = ObjectModel.from_view(view, occluder=np.isin(pre.segmentation[0], robot_segmentation_ids(self.env)),
-                                      layer_z=tcp[2, 3] - 0.0095)  # above the fingertips
+        model = ObjectModel.before_grasp(view, pre.segmentation[0], robot_segmentation_ids(self.env), tcp)
         self._stage(rec, "perception", t0)
         base_m = base.to_transformation_matrix()[b].cpu().numpy().astype(np.float64)
         stages = dict(frame=frame, pre=pre, view=view, tcp=tcp, tcp_pre=tcp_pre, base_m=base_m, target_id=target_id)

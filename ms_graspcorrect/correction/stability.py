@@ -106,6 +106,15 @@ class ObjectModel:
     hidden_edge: np.ndarray | None = None  # (N,) bool: the mask's boundary where a finger or the image's border cuts it
 
     @classmethod
+    def before_grasp(cls, view: ObjectView, segmentation: np.ndarray, robot_ids: np.ndarray, tcp: np.ndarray,
+                     config: StabilityConfig | None = None) -> ObjectModel:
+        """The model a grasp at ``tcp`` (4, 4) is scored on, from the pre-grasp ``view`` of its
+        target: the robot's links (``robot_ids`` in ``segmentation``) are the occluders, and the
+        layer is what lies above the fingertips (a pad half-length below the TCP)."""
+        c = config or StabilityConfig()
+        return cls.from_view(view, occluder=np.isin(segmentation, robot_ids), layer_z=float(tcp[2, 3]) - c.pad_half_length)
+
+    @classmethod
     def from_view(cls, view: ObjectView, occluder: np.ndarray | None = None, layer_z: float = 0.005,
                   max_interior: int = 200, face_radius: float = 0.006) -> ObjectModel:
         """The object's *layer* the jaws can reach: its mask's pixels whose 3D point lies above

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 from ms_graspcorrect.cameras import CameraFrame
+from ms_graspcorrect.detection.geometry import ObjectView
 
 
 def movable_ids(u, b: int = 0) -> np.ndarray:
@@ -62,10 +63,7 @@ class GraspTrigger:
         if not sel.any():
             return {}
         ys, xs = np.nonzero(sel)
-        k_inv = np.linalg.inv(frame.intrinsic[b].astype(np.float64))
-        cam = (np.c_[xs, ys, np.ones(len(xs))] @ k_inv.T) * depth[ys, xs, None]
-        ext = frame.extrinsic[b].astype(np.float64)
-        world = (cam - ext[:, 3]) @ ext[:, :3]
+        world = ObjectView.from_frame(frame, sel, b).backproject(np.stack([xs, ys], -1), depth[ys, xs])
         tcp = u.agent.tcp.pose.to_transformation_matrix()[b].cpu().numpy().astype(np.float64)
         q = (world - tcp[:3, 3]) @ tcp[:3, :3]
         half_span = float(u.agent.robot.get_qpos()[b, -2:].mean())

@@ -122,7 +122,8 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
     path = out / "episodes.jsonl"
     mode = "blocking" if blocking else "waiting"
     key = lambda r: (r["task"], r["policy"], r["condition"], r["seed_set"], r["episode"])  # noqa: E731
-    done = {key(r) for r in read_results(path) if r.get("mode", "waiting") == mode or r["condition"] == "without"}
+    same_mode = lambda r: r.get("mode", "waiting") == mode or r["condition"] == "without"  # noqa: E731 (no hook: no mode)
+    done = {key(r) for r in read_results(path) if same_mode(r)}
     wanted = jobs(tasks, policies, conditions, seed_sets, episodes, first_seed_set)
     todo = [j for k, j in enumerate(wanted) if k % num_shards == shard and j not in done]
     envs, hooks, pols = {}, {}, {}
@@ -140,7 +141,7 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
             row = run_episode(env, hooks[cond], pols[pol], seed=1000 * s + i)
             append_row(f, dict(task=task, policy=pol, condition=cond, seed_set=s, episode=i, mode=mode, **row))
     wanted = set(wanted)  # rows of other runs sharing the file (more episodes, other tasks, the other mode) stay out
-    return [r for r in read_results(path) if key(r) in wanted and (r.get("mode", "waiting") == mode or r["condition"] == "without")]
+    return [r for r in read_results(path) if key(r) in wanted and same_mode(r)]
 
 
 def summarize(rows: list[dict]) -> dict:
