@@ -67,37 +67,71 @@ class CallablePolicy:
         return act(obs) if callable(act) else self.fn(obs)
 
 
+SCRIPTED = ("expert", "expert-clean", "solution-low", "solution-high", "solution-clean")
+
+
+def policy_file(spec: str, task: str, policy_dir: str | Path = "results/policies") -> Path | None:
+    """The file a policy spec loads for ``task`` (keyframe, BC, TorchScript), or ``None``."""
+    if spec == "keyframe" or spec.startswith("keyframe:"):
+        path = Path(policy_dir) if spec == "keyframe" else Path(spec.removeprefix("keyframe:"))
+        return path / task / "keyframe.pt" if spec == "keyframe" or path.is_dir() else path
+    if spec == "bc" or spec.startswith("bc:"):
+        return Path(policy_dir) / task / "bc.pt" if spec == "bc" else Path(spec[3:])
+    if spec.endswith(".pt") or spec.startswith("torchscript:"):
+        return Path(spec.removeprefix("torchscript:"))
+    return None
+
+
+def check_policy_spec(spec: str, task: str, policy_dir: str | Path = "results/policies") -> None:
+    """Raise now (``ValueError``, ``FileNotFoundError``) for a spec that :func:`load_policy` would
+    refuse later: an unknown form, a missing file, a factory that does not import."""
+    if spec in SCRIPTED:
+        return
+    path = policy_file(spec, task, policy_dir)
+    if path is not None:
+        if path.is_file():
+            return
+        if spec.startswith("keyframe"):
+            raise FileNotFoundError(f"no keyframe policy for {task} at {path}; train one with "
+                                    f"`python -m ms_graspcorrect.baselines.keyframe_policy --task {task} --out <folder>`")
+        if spec.startswith("bc"):
+            raise FileNotFoundError(f"no BC checkpoint for {task} at {path}; train one with "
+                                    f"`python -m ms_graspcorrect.baselines.bc_policy --task {task} --out {Path(policy_dir)}`")
+        raise FileNotFoundError(f"TorchScript policy not found: {path}")
+    if ":" in spec:
+        mod_name, _, attr = spec.partition(":")
+        try:
+            factory = getattr(importlib.import_module(mod_name), attr)
+        except (ImportError, AttributeError) as e:
+            raise ValueError(f"cannot load policy factory {spec!r}: {e}") from e
+        if not callable(factory):
+            raise ValueError(f"policy factory {spec!r} is not callable")
+        return
+    raise ValueError(f"unknown policy spec {spec!r}: use {', '.join(SCRIPTED)}, keyframe, keyframe:<path>, bc, bc:<path>, "
+                     f"<file>.pt or module:factory")
+
+
 def load_policy(spec: str, env, task: str, policy_dir: str | Path = "results/policies"):
     """A policy for ``env`` (see the module docstring for the spec forms)."""
+    check_policy_spec(spec, task, policy_dir)
     if spec == "expert":
         return ExpertPolicy(env, GraspNoise())
     if spec == "expert-clean":
         return ExpertPolicy(env, GraspNoise.none())
-    if spec in ("solution-low", "solution-high", "solution-clean"):
+    if spec in SCRIPTED:  # solution-*
         from . import solution_policies
 
         return getattr(solution_policies, spec.removeprefix("solution-"))(env)
-    if spec == "keyframe" or spec.startswith("keyframe:"):
+    path = policy_file(spec, task, policy_dir)
+    if spec.startswith("keyframe"):
         from .keyframe_policy import KeyframePolicy
 
-        path = Path(policy_dir) if spec == "keyframe" else Path(spec.removeprefix("keyframe:"))
-        path = path / task / "keyframe.pt" if path.is_dir() else path
-        if not path.is_file():
-            raise FileNotFoundError(f"no keyframe policy for {task} at {path}; train one with "
-                                    f"`python -m ms_graspcorrect.baselines.keyframe_policy --task {task} --out <folder>`")
         return KeyframePolicy.load(path, env)
-    if spec == "bc" or spec.startswith("bc:"):
+    if spec.startswith("bc"):
         from .bc_policy import BCPolicy
 
-        path = Path(policy_dir) / task / "bc.pt" if spec == "bc" else Path(spec[3:])
-        if not path.is_file():
-            raise FileNotFoundError(f"no BC checkpoint for {task} at {path}; train one with "
-                                    f"`python -m ms_graspcorrect.baselines.bc_policy --task {task} --out {Path(policy_dir)}`")
         return CallablePolicy(BCPolicy.load(path), spec)
-    if spec.endswith(".pt") or spec.startswith("torchscript:"):
-        path = Path(spec.removeprefix("torchscript:"))
-        if not path.is_file():
-            raise FileNotFoundError(f"TorchScript policy not found: {path}")
+    if path is not None:
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", DeprecationWarning)
@@ -105,15 +139,7 @@ def load_policy(spec: str, env, task: str, policy_dir: str | Path = "results/pol
         except Exception as e:
             raise ValueError(f"{path} is not a loadable TorchScript policy: {e}") from e
         return CallablePolicy(module, spec)
-    if ":" in spec:
-        mod_name, _, attr = spec.partition(":")
-        try:
-            factory = getattr(importlib.import_module(mod_name), attr)
-        except (ImportError, AttributeError) as e:
-            raise ValueError(f"cannot load policy factory {spec!r}: {e}") from e
-        policy = factory(env)
-        return policy if callable(getattr(policy, "act", None)) and callable(getattr(policy, "reset", None)) \
-            else CallablePolicy(policy, spec)
-    raise ValueError(f"unknown policy spec {spec!r}: use expert, expert-clean, solution-low, solution-high, solution-clean, "
-                     f"keyframe, keyframe:<path>, bc, bc:<path>, "
-                     f"<file>.pt or module:factory")
+    mod_name, _, attr = spec.partition(":")
+    policy = getattr(importlib.import_module(mod_name), attr)(env)
+    return policy if callable(getattr(policy, "act", None)) and callable(getattr(policy, "reset", None)) \
+        else CallablePolicy(policy, spec)

@@ -23,6 +23,13 @@ def prepare_runtime() -> None:
         os.environ["XDG_RUNTIME_DIR"] = str(path)
 
 
+def check_task(task: str) -> None:
+    """Raise ``ValueError`` for a task id :func:`make_env` does not know."""
+    known = TASK_IDS + STOCK_TASK_IDS
+    if task not in known:
+        raise ValueError(f"Unknown task {task!r}. Available: {', '.join(known)}.")
+
+
 def make_env(task: str, obs_mode: str = "state", render: bool = False, num_envs: int = 1, **kwargs) -> gym.Env:
     """A CPU-simulated env for ``task`` with joint-position control, as the experts drive it.
 
@@ -32,9 +39,7 @@ def make_env(task: str, obs_mode: str = "state", render: bool = False, num_envs:
         render: also set ``render_mode="rgb_array"`` for pictures and videos.
         kwargs: passed to ``gym.make`` (they override the defaults here).
     """
-    known = TASK_IDS + STOCK_TASK_IDS
-    if task not in known:
-        raise ValueError(f"Unknown task {task!r}. Available: {', '.join(known)}.")
+    check_task(task)
     prepare_runtime()
     options = dict(
         obs_mode=obs_mode,

@@ -34,3 +34,23 @@ def test_evaluate_summarize_only_runs_as_the_console_would(tmp_path):
     assert "| expert | with | 100.0 ± 0.0 |" in table
     assert any("gap closed, on the averages" in line and "1.00" in line for line in table.splitlines())
     assert "| PickCube-v1 | expert | with | 1 | 0 | 0 | 0 |" in table  # failure -> success, counted
+
+
+def test_user_errors_are_one_line_and_exit_2_before_any_episode(tmp_path, capsys):
+    import pytest
+
+    from ms_graspcorrect.cli import evaluate_correction
+
+    cases = [(["--conditions", "without", "with-magic"], "unknown condition 'with-magic'"),
+             (["--conditions", "with-gcbc", "--checkpoint", str(tmp_path / "nope.pt")], "GCBC checkpoint not found"),
+             (["--policies", "expert", "keyframe", "--policy-dir", str(tmp_path)], "no keyframe policy for StackBlocks-v1"),
+             (["--tasks", "StackBlocks-v1", "Nope-v1"], "Unknown task 'Nope-v1'")]
+    for argv, msg in cases:
+        with pytest.raises(SystemExit) as e:
+            evaluate_correction.main(argv + ["--out", str(tmp_path / "out"), "--quiet"])
+        assert e.value.code == 2
+        err = capsys.readouterr().err.strip()
+        assert msg in err and len(err.splitlines()) == 1 and "Traceback" not in err, err
+        assert not (tmp_path / "out" / "episodes.jsonl").exists() or not (tmp_path / "out" / "episodes.jsonl").read_text()
+    with pytest.raises(ValueError, match="unknown condition"):  # --debug: the exception itself
+        evaluate_correction.main(["--conditions", "with-magic", "--out", str(tmp_path / "out"), "--debug"])

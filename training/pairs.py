@@ -12,9 +12,13 @@ On disk (``docs/gcbc.md`` has the full field list)::
     <out>/<task>/pairs_<first-seed>-<last-seed>.h5    # one chunk of pairs, complete or absent
     <out>/<task>/pairs_<first-seed>-<last-seed>.json  # its sidecar; written last = "complete"
 
+    <out>/<task>/run.json                             # the settings the chunks were made with
+
 Both are written to a temporary name and ``os.replace``d. A chunk counts as done only once its
-sidecar exists, so an interrupted run loses at most the chunk it was writing, and a rerun
-regenerates exactly the seeds no sidecar lists (pairs and recorded IK failures alike).
+sidecar exists and its HDF5 passes :func:`read_chunk`, so an interrupted run loses at most the
+chunk it was writing, and a rerun regenerates exactly the seeds no sound chunk lists (pairs and
+recorded IK failures alike); a chunk that fails the check is set aside as ``*.corrupt``. A rerun
+with other settings (``run.json``, :mod:`ms_graspcorrect.run_identity`) is refused.
 """
 
 from __future__ import annotations
@@ -23,12 +27,15 @@ import json
 import os
 import platform
 import time
+import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import h5py
 import numpy as np
+
+from ms_graspcorrect.run_identity import write_or_check
 
 FORMAT = "ms-graspcorrect-pairs"
 FORMAT_VERSION = 1
@@ -122,9 +129,10 @@ class GenerationStats:
     chunks: int = 0
 
     @property
-    def seconds_per_seed(self) -> float:
+    def seconds_per_seed(self) -> float | None:
+        """None when no seed was generated."""
         n = self.pairs + len(self.skipped)
-        return self.seconds / n if n else float("nan")
+        return self.seconds / n if n else None
 
 
 def generate_pair(env, noisy_expert, clean_expert, seed: int) -> Pair | dict:
@@ -178,8 +186,12 @@ def generate(task: str, out: Path, seeds: Sequence[int], noise=None, noise_seed:
     noise = GraspNoise() if noise is None else noise
     task_dir = Path(out) / task
     task_dir.mkdir(parents=True, exist_ok=True)
+    identity = run_identity(task, noise, noise_seed, env)
+    if not (task_dir / "run.json").exists():
+        _check_run_matches(task_dir, noise, noise_seed)  # a folder from before run.json
+    write_or_check(task_dir, identity)
+    set_aside_bad_chunks(task_dir)
     stored, skipped = done_seeds(task_dir)
-    _check_run_matches(task_dir, noise, noise_seed)
     todo = [s for s in shard_seeds(seeds, shard, num_shards) if s not in stored and s not in skipped]
     if limit is not None:
         todo = todo[:limit]
@@ -213,6 +225,47 @@ def generate(task: str, out: Path, seeds: Sequence[int], noise=None, noise_seed:
             env.close()
     stats.seconds = time.perf_counter() - start
     return stats
+
+
+#: What :func:`ms_graspcorrect.envs.make_env` makes, for the identity of a run that makes its own env.
+_ENV_DEFAULTS = dict(control_mode="pd_joint_pos", robot_uids="panda_wristcam")
+
+
+def run_identity(task: str, noise, noise_seed: int, env=None) -> dict:
+    """The settings that determine a task folder's pairs (not the seeds, shards or chunk size)."""
+    u = env.unwrapped if env is not None else None
+    return dict(format=FORMAT, format_version=FORMAT_VERSION, task=task, noise=asdict(noise), noise_seed=noise_seed,
+                control_mode=u.control_mode if u is not None else _ENV_DEFAULTS["control_mode"],
+                robot_uids=str(u.robot_uids) if u is not None else _ENV_DEFAULTS["robot_uids"])
+
+
+def set_aside_bad_chunks(task_dir: Path) -> list[Path]:
+    """Rename each chunk whose HDF5 fails :func:`read_chunk` (or does not hold its sidecar's seeds)
+    to ``*.corrupt`` with a warning, so its seeds count as not done. Returns the chunks set aside."""
+    bad = []
+    for h5 in chunk_paths(task_dir):
+        try:
+            side = read_sidecar(h5)
+            if list(read_chunk(h5)["seed"]) != list(side["seeds"]):
+                raise PairFileError(f"{h5}: its seeds differ from its sidecar's")
+        except PairFileError as e:
+            moved = [_set_aside(p) for p in (h5, h5.with_suffix(".json"))]
+            warnings.warn(f"chunk {h5.name} of {task_dir} failed its read check and is generated again "
+                          f"(set aside as {', '.join(m.name for m in moved if m)}): {e}", stacklevel=2)
+            bad.append(h5)
+    return bad
+
+
+def _set_aside(path: Path) -> Path | None:
+    for k in range(1000):
+        dst = path.with_name(path.name + (".corrupt" if k == 0 else f".corrupt{k}"))
+        if not dst.exists():
+            try:
+                os.replace(path, dst)
+            except FileNotFoundError:  # missing, or another process set it aside first
+                return None
+            return dst
+    raise PairFileError(f"{path}: too many set-aside copies beside it")
 
 
 def _check_run_matches(task_dir: Path, noise, noise_seed: int) -> None:

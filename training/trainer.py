@@ -9,10 +9,15 @@ Checkpoints (``<out>/checkpoint.pt``, written to a temporary name and ``os.repla
 0) hold the weights (with the fitted :class:`ActionNormalizer` inside), the config, the
 optimiser and scheduler states, the step, the torch / numpy / python RNG states and the seeds of
 the training pairs. ``batch_size`` is global: each of the W ranks takes batch_size / W.
+
+A run folder holds one run: training into a folder with a checkpoint or log is refused unless
+``resume`` (continue it; ``<out>/run.json`` must match: :func:`run_identity`) or ``overwrite``
+(delete the old run's files, :data:`RUN_FILES`, first).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import random
@@ -25,7 +30,8 @@ import torch
 import torch.distributed as dist
 from torch.utils.data import DistributedSampler
 
-from ms_graspcorrect.jsonl import append_row, read_results
+from ms_graspcorrect.jsonl import append_row, open_append, read_results
+from ms_graspcorrect.run_identity import RunMismatch, describe, write_or_check
 
 from .augment import augment
 from .config import TrainConfig, from_dict, to_dict
@@ -34,6 +40,12 @@ from .model import GCBCModel
 
 CHECKPOINT_FORMAT = "ms-graspcorrect-gcbc"
 CHECKPOINT_VERSION = 1
+#: The files of a run folder that ``overwrite`` deletes (eval.* are the CLI's held-out evaluation).
+RUN_FILES = ("checkpoint.pt", "train_log.jsonl", "config.json", "run.json", "eval.json", "eval.md")
+
+
+class RunExists(FileExistsError):
+    """The run folder already holds a run and neither resume nor overwrite was asked."""
 
 
 # ------------------------------------------------------------------------------ checkpoints
@@ -124,13 +136,70 @@ def step_generator(seed: int, rank: int, step: int) -> torch.Generator:
     return torch.Generator().manual_seed((seed * 1_000_003 + rank * 7_919 + step) % (2**63))
 
 
+# ------------------------------------------------------------------------------ run folder
+def run_identity(config: TrainConfig, train_set: PairDataset) -> dict:
+    """What a resumed run must share with the folder's run: the config (all but ``steps``) and the
+    training data (pairs per task and a digest of the images and actions trained on)."""
+    h = hashlib.sha256()
+    for t in (train_set.current_img, train_set.goal_img, train_set.current_action, train_set.goal_action):
+        h.update(t.contiguous().numpy().tobytes())
+    h.update(np.asarray(train_set.seeds, dtype=np.int64).tobytes())
+    cfg = {k: v for k, v in to_dict(config).items() if k != "steps"}
+    tasks = sorted(set(train_set.tasks.tolist()))
+    return dict(config=cfg, data=dict(pairs={t: int((train_set.tasks == t).sum()) for t in tasks},
+                                      digest=h.hexdigest()[:16]))
+
+
+def check_run_folder(out: Path, resume: bool = False, overwrite: bool = False) -> None:
+    """Raise :class:`RunExists` when ``out`` holds a run (a checkpoint or log) and neither
+    ``resume`` nor ``overwrite`` is asked."""
+    if resume and overwrite:
+        raise ValueError("--resume and --overwrite exclude each other")
+    held = [n for n in ("checkpoint.pt", "train_log.jsonl") if (Path(out) / n).exists()]
+    if held and not (resume or overwrite):
+        raise RunExists(f"{out} already holds a run ({', '.join(held)}); pass --resume to continue it or "
+                        f"--overwrite to delete it and start again")
+
+
+def _prepare_run_folder(out: Path, d: Dist, resume: bool, overwrite: bool) -> None:
+    """:func:`check_run_folder`, then with overwrite rank 0 deletes :data:`RUN_FILES` (after every
+    rank has looked)."""
+    check_run_folder(out, resume, overwrite)
+    if d.world > 1:
+        dist.barrier()
+    if overwrite and d.main:
+        for n in RUN_FILES:
+            (out / n).unlink(missing_ok=True)
+    if d.world > 1:
+        dist.barrier()
+
+
+def _check_identity(out: Path, identity: dict) -> None:
+    try:
+        write_or_check(out, identity)
+    except RunMismatch as e:
+        if not e.fields:
+            raise
+        raise RunMismatch(f"cannot resume {out}: it was trained with another config or data ({describe(e.fields)}); "
+                          f"resume with the same settings (only --steps may differ), pass --overwrite, or use "
+                          f"another --out", e.fields) from None
+
+
+def _write_text_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
 # ------------------------------------------------------------------------------ training
 def train(config: TrainConfig, data: PairDataset | list, out: Path, resume: bool = False,
           stop_at: int | None = None, time_limit_s: float | None = None, device: str | None = None,
-          progress: bool = True, threads: int | None = None) -> dict:
+          progress: bool = True, threads: int | None = None, overwrite: bool = False) -> dict:
     """Train on the training split of ``data`` (a :class:`PairDataset` or pair paths) into ``out``.
 
-    ``resume``: continue from ``out/checkpoint.pt`` when it exists. ``stop_at``: stop (with a
+    ``resume``: continue from ``out/checkpoint.pt`` when it exists (:class:`RunMismatch` when
+    ``out/run.json`` records another identity). ``overwrite``: delete the folder's old run first.
+    Without either, a folder holding a run raises :class:`RunExists`. ``stop_at``: stop (with a
     checkpoint) after that step, as an interruption would. ``time_limit_s``: stop (with a
     checkpoint) once training has run that long. Returns a summary (step, seconds, samples/s).
     """
@@ -144,6 +213,7 @@ def train(config: TrainConfig, data: PairDataset | list, out: Path, resume: bool
         device = f"cuda:{d.local_rank}"
     out = Path(out)
     ckpt_path = out / "checkpoint.pt"
+    check_run_folder(out, resume, overwrite)
     if not isinstance(data, PairDataset):
         data = PairDataset.load(data, goal=config.goal, image_size=config.model.image_size)
     if data.current_img.shape[-1] != config.model.image_size:
@@ -158,6 +228,10 @@ def train(config: TrainConfig, data: PairDataset | list, out: Path, resume: bool
         train_set = train_set.with_reversed()
     if config.batch_size % d.world:
         raise ValueError(f"batch_size {config.batch_size} is not divisible by the world size {d.world}")
+    _prepare_run_folder(out, d, resume, overwrite)
+    identity = run_identity(config, train_set)
+    if d.main and (out / "run.json").exists():
+        _check_identity(out, identity)  # names the differing fields, before the checkpoint's own check
 
     torch.manual_seed(config.seed)
     policy = GCBCModel(config)
@@ -187,9 +261,10 @@ def train(config: TrainConfig, data: PairDataset | list, out: Path, resume: bool
     log_path = out / "train_log.jsonl"
     if d.main:
         out.mkdir(parents=True, exist_ok=True)
+        _check_identity(out, identity)
         rows = [r for r in read_results(log_path) if r.get("step", 0) <= start]
-        log_path.write_text("".join(json.dumps(r) + "\n" for r in rows))
-        (out / "config.json").write_text(json.dumps(to_dict(config), indent=1))
+        _write_text_atomic(log_path, "".join(json.dumps(r) + "\n" for r in rows))
+        _write_text_atomic(out / "config.json", json.dumps(to_dict(config), indent=1))
     extra = dict(train_seeds={t: sorted(set(int(s) for s in train_set.seeds[train_set.tasks == t]))
                               for t in sorted(set(train_set.tasks))},
                  files=data.files, world_size=d.world)
@@ -199,7 +274,7 @@ def train(config: TrainConfig, data: PairDataset | list, out: Path, resume: bool
     t0, last_t, last_step, step = time.perf_counter(), time.perf_counter(), start, start
     bar = tqdm(total=config.steps, initial=start, desc="train", disable=not (progress and d.main))
     stopped = "steps"
-    with log_path.open("a") if d.main else open(os.devnull, "w") as log:
+    with open_append(log_path) if d.main else open(os.devnull, "w") as log:
         while step < total:
             idx = stream(step)
             g = step_generator(config.seed, d.rank, step)

@@ -22,9 +22,12 @@ from pathlib import Path
 import numpy as np
 import tyro
 
+from ms_graspcorrect.cli.errors import guarded
 from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
 from ms_graspcorrect.cameras import capture
 from ms_graspcorrect.correction import CorrectionConfig, GraspCorrect
+from ms_graspcorrect.detection.detector import GraspDetector
+from ms_graspcorrect.detection.selectors import vlm_selector_from_cli
 from ms_graspcorrect.envs import make_env
 from ms_graspcorrect.grasp_moment import HAND_CAMERA
 from ms_graspcorrect.visualize import banner, hstack, save_png, titled
@@ -38,6 +41,12 @@ class Args:
     """Scene seed; the grasp noise is drawn from it too."""
     out: Path = Path("results/demo")
     """Output folder."""
+    vlm_base_url: str | None = None
+    """An OpenAI-compatible chat endpoint for the detection stage; default: the offline selector."""
+    vlm_model: str | None = None
+    """The VLM's model name."""
+    vlm_api_key_env: str | None = None
+    """The environment variable that holds the VLM's API key (read from there only, never logged)."""
 
 
 def _episode(env, hook, seed: int):
@@ -62,11 +71,13 @@ def _episode(env, hook, seed: int):
 def run(argv: list[str] | None = None) -> dict:
     """The command with its result returned (for scripts and tests); ``main`` is the console entry."""
     args = tyro.cli(Args, args=argv)
+    selector = vlm_selector_from_cli(args.vlm_base_url, args.vlm_model, args.vlm_api_key_env)
     args.out.mkdir(parents=True, exist_ok=True)
     env = make_env(args.task, render=True, max_episode_steps=400)
     ok_without, _, _, scene_without = _episode(env, None, args.seed)
     hook = GraspCorrect(env, CorrectionConfig(log_dir=str(args.out / "log"), rerun_path=str(args.out / "correction.rrd"),
-                                              detect="always", keep_images=True))
+                                              detect="always", keep_images=True),
+                       detector=GraspDetector(selector=selector))
     ok_with, record, after, scene_with = _episode(env, hook, args.seed)
     hook.close()
     env.close()
@@ -105,8 +116,7 @@ def run(argv: list[str] | None = None) -> dict:
     return dict(without=ok_without, with_=ok_with, record=record)
 
 
-def main(argv: list[str] | None = None) -> None:
-    run(argv)  # console scripts exit with what main returns: nothing means status 0
+main = guarded(run)
 
 
 if __name__ == "__main__":

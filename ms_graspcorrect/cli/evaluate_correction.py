@@ -16,6 +16,7 @@ from pathlib import Path
 
 import tyro
 
+from ms_graspcorrect.cli.errors import guarded
 from ms_graspcorrect.evaluation import correction as correction_eval
 from ms_graspcorrect.tasks import TASK_IDS
 
@@ -24,11 +25,12 @@ from ms_graspcorrect.tasks import TASK_IDS
 class Args:
     tasks: tuple[str, ...] = TASK_IDS
     """Task ids (this package's and the stock PickCube-v1, StackCube-v1, PegInsertionSide-v1, PlugCharger-v1)."""
-    policies: tuple[str, ...] = ("expert", "keyframe")
-    """Policy specs: expert, expert-clean, keyframe, keyframe:<folder>, bc, bc:<path>, <file>.pt (TorchScript),
-    module:factory."""
+    policies: tuple[str, ...] = ("expert",)
+    """Policy specs: expert, expert-clean, solution-low, solution-high, solution-clean, keyframe,
+    keyframe:<folder>, bc, bc:<path>, <file>.pt (TorchScript), module:factory."""
     conditions: tuple[str, ...] = correction_eval.CONDITIONS
-    """without, with, oracle, with-gcbc, with-policy-depth, with-no-prior, with-proposal, with-<detection ablation>."""
+    """without, with, oracle, with-gcbc, with-policy-depth, with-no-prior, with-proposal, with-minimal,
+    with-<detection ablation>."""
     seed_sets: int = 3
     """Placement seed sets (the paper's 3 seeds); episode i of set s uses seed 1000 s + i."""
     episodes: int = 10
@@ -36,8 +38,11 @@ class Args:
     first_seed_set: int = 0
     """Index of the first seed set (e.g. 2 to stay clear of the seeds GCBC pairs were made from)."""
     out: Path = Path("results/correction")
+    """Folder for episodes.jsonl (appended, resumable), runs/ (each row's run identity) and the summaries."""
     shard: int = 0
+    """This process' share of the jobs: every num_shards-th job from this index."""
     num_shards: int = 1
+    """How many processes split the jobs (each with its own --shard, the same --out)."""
     policy_dir: str = "results/policies"
     """Where `keyframe` and `bc` find <task>/keyframe.pt and <task>/bc.pt."""
     checkpoint: str | None = None
@@ -47,11 +52,19 @@ class Args:
     blocking: bool = False
     """Run each correction inside the step that triggered it (the policy is stepped every call); by
     default the loop waits while the hook corrects."""
+    vlm_base_url: str | None = None
+    """An OpenAI-compatible chat endpoint for the detection stage (e.g. http://localhost:11434/v1);
+    default: the offline selector (no network)."""
+    vlm_model: str | None = None
+    """The VLM's model name."""
+    vlm_api_key_env: str | None = None
+    """The environment variable that holds the VLM's API key (read from there only, never logged)."""
     videos: int = 0
     """Also record this many episodes per (task, policy, condition) as mp4 (slow: renders every step)."""
     summarize_only: bool = False
     """Only rebuild the summary from <out>/*.jsonl."""
     quiet: bool = False
+    """No progress bar."""
 
 
 def run(argv: list[str] | None = None) -> str:
@@ -62,10 +75,13 @@ def run(argv: list[str] | None = None) -> str:
 
         rows = [r for p in sorted(args.out.glob("*.jsonl")) for r in read_results(p)]
     else:
+        from ms_graspcorrect.detection.selectors import vlm_selector_from_cli
+
+        selector = vlm_selector_from_cli(args.vlm_base_url, args.vlm_model, args.vlm_api_key_env)
         rows = correction_eval.evaluate(args.tasks, args.policies, args.conditions, args.out, args.seed_sets,
                                         args.episodes, args.shard, args.num_shards, args.policy_dir, args.checkpoint,
                                         args.control_mode, args.first_seed_set, progress=not args.quiet,
-                                        blocking=args.blocking)
+                                        blocking=args.blocking, selector=selector)
         for task in args.tasks:
             for pol in args.policies:
                 for cond in args.conditions:
@@ -77,8 +93,7 @@ def run(argv: list[str] | None = None) -> str:
     return table
 
 
-def main(argv: list[str] | None = None) -> None:
-    run(argv)  # console scripts exit with what main returns: nothing means status 0
+main = guarded(run)
 
 
 if __name__ == "__main__":

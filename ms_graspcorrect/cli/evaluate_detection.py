@@ -11,6 +11,8 @@ from pathlib import Path
 
 import tyro
 
+from ms_graspcorrect.cli.errors import guarded
+from ms_graspcorrect.envs import check_task
 from ms_graspcorrect.evaluation import detection as detection_eval
 from ms_graspcorrect.tasks import TASK_IDS
 
@@ -30,6 +32,8 @@ class Args:
 def run(argv: list[str] | None = None) -> str:
     """The command with its result returned (for scripts and tests); ``main`` is the console entry."""
     args = tyro.cli(Args, args=argv)
+    for task in args.tasks:  # every input checked before the first detection
+        check_task(task)
     rows = detection_eval.evaluate(args.tasks, range(args.seeds), args.out, progress=not args.quiet)
     table = detection_eval.summary_table(rows)
     (args.out / "summary.md").write_text(table + "\n")
@@ -37,8 +41,7 @@ def run(argv: list[str] | None = None) -> str:
     return table
 
 
-def main(argv: list[str] | None = None) -> None:
-    run(argv)  # console scripts exit with what main returns: nothing means status 0
+main = guarded(run)
 
 
 if __name__ == "__main__":

@@ -14,8 +14,9 @@ from pathlib import Path
 
 import tyro
 
+from ms_graspcorrect.cli.errors import guarded
 from ms_graspcorrect.evaluation import expert as expert_eval
-from ms_graspcorrect.envs import STOCK_TASK_IDS
+from ms_graspcorrect.envs import STOCK_TASK_IDS, check_task
 from ms_graspcorrect.tasks import TASK_IDS
 
 
@@ -42,6 +43,8 @@ class Args:
 def run(argv: list[str] | None = None) -> dict:
     """The command with its result returned (for scripts and tests); ``main`` is the console entry."""
     args = tyro.cli(Args, args=argv)
+    for task in args.tasks:  # every input checked before the first episode
+        check_task(task)
     jobs = expert_eval.jobs(args.tasks, args.noise_scales, range(args.first_seed, args.first_seed + args.seeds),
                             args.shard, args.num_shards)
     results = expert_eval.run(jobs, args.out, progress=not args.quiet)
@@ -53,8 +56,7 @@ def run(argv: list[str] | None = None) -> dict:
     return summary
 
 
-def main(argv: list[str] | None = None) -> None:
-    run(argv)  # console scripts exit with what main returns: nothing means status 0
+main = guarded(run)
 
 
 if __name__ == "__main__":

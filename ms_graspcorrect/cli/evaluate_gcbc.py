@@ -16,6 +16,8 @@ from typing import Literal
 import torch
 import tyro
 
+from ms_graspcorrect.cli.errors import guarded
+
 
 @dataclass
 class Args:
@@ -23,7 +25,8 @@ class Args:
     """A checkpoint.pt written by ms-graspcorrect-train-gcbc."""
     data: tuple[Path, ...] = (Path("data/pairs"),)
     """Pair chunks, task folders or dataset roots."""
-    out: Path = Path("docs/results/gcbc")
+    out: Path = Path("results/gcbc")
+    """Folder for the results (created)."""
     name: str = "eval"
     """Results are <out>/<name>.json and .md."""
     tasks: tuple[str, ...] | None = None
@@ -61,8 +64,7 @@ def run(argv: list[str] | None = None) -> dict:
     return result
 
 
-def main(argv: list[str] | None = None) -> None:
-    run(argv)  # console scripts exit with what main returns: nothing means status 0
+main = guarded(run)
 
 
 if __name__ == "__main__":

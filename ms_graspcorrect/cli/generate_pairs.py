@@ -3,17 +3,22 @@
     ms-graspcorrect-pairs --pairs 200 --out data/pairs
     ms-graspcorrect-pairs --shard 0 --num-shards 4 ...   # on four processes or machines
 
-A rerun skips the seeds already in complete chunks, so an interrupted run resumes.
+A rerun skips the seeds already in complete chunks, so an interrupted run resumes; a chunk that
+fails its read check is set aside and generated again. A rerun with other generation settings
+than <out>/<task>/run.json records is refused.
 """
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import tyro
 
 from ms_graspcorrect.baselines import GraspNoise
+from ms_graspcorrect.cli.errors import guarded
+from ms_graspcorrect.envs import check_task
 from ms_graspcorrect.tasks import TASK_IDS
 from ms_graspcorrect.training import pairs
 
@@ -54,21 +59,23 @@ def run(argv: list[str] | None = None) -> dict:
     args = tyro.cli(Args, args=argv)
     noise = GraspNoise(args.noise_position, args.noise_yaw_deg, args.noise_tilt_deg)
     seeds = range(args.seed_start, args.seed_start + args.pairs)
+    for task in args.tasks:  # every input checked before the first pair
+        check_task(task)
     report = {}
     for task in args.tasks:
         st = pairs.generate(task, args.out, seeds, noise=noise, noise_seed=args.noise_seed, shard=args.shard,
                             num_shards=args.num_shards, chunk_size=args.chunk_size, limit=args.limit,
                             progress=not args.quiet)
         stored, skipped = pairs.done_seeds(args.out / task)
+        per_seed = st.seconds_per_seed
         report[task] = dict(new_pairs=st.pairs, new_skipped=len(st.skipped), seconds=round(st.seconds, 1),
-                            seconds_per_seed=round(st.seconds_per_seed, 3), total_pairs=len(stored),
-                            total_skipped=len(skipped))
-        print(f"{task}: {report[task]}", flush=True)
+                            seconds_per_seed=None if per_seed is None else round(per_seed, 3),
+                            total_pairs=len(stored), total_skipped=len(skipped))
+        print(f"{task}: {json.dumps(report[task])}", flush=True)
     return report
 
 
-def main(argv: list[str] | None = None) -> None:
-    run(argv)  # console scripts exit with what main returns: nothing means status 0
+main = guarded(run)
 
 
 if __name__ == "__main__":

@@ -5,8 +5,9 @@
     torchrun --nproc_per_node 8 -m ms_graspcorrect.cli.train_gcbc --data data/pairs --out runs/gcbc --preset paper
 
 Writes <out>/checkpoint.pt (weights, normaliser, config, optimiser, scheduler, step, RNG states),
-<out>/train_log.jsonl and <out>/config.json; with --evaluate also <out>/eval.{json,md} on the
-held-out seeds.
+<out>/train_log.jsonl, <out>/config.json and <out>/run.json (what a resume must match); with
+--evaluate also <out>/eval.{json,md} on the held-out seeds. A folder that already holds a run is
+refused unless --resume (same config and data) or --overwrite (delete the old run first).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from typing import Literal
 import torch
 import tyro
 
+from ms_graspcorrect.cli.errors import guarded
 from ms_graspcorrect.training.config import PRESETS, replace
 
 
@@ -50,7 +52,9 @@ class Args:
     """Override: also train on reversed pairs."""
     seed: int | None = None
     resume: bool = False
-    """Continue from <out>/checkpoint.pt if it exists (same config; only steps may differ)."""
+    """Continue from <out>/checkpoint.pt if it exists (same config and data; only steps may differ)."""
+    overwrite: bool = False
+    """Delete the run already in <out> (checkpoint.pt, train_log.jsonl, config.json, run.json, eval.*) first."""
     time_limit_min: float | None = None
     """Stop (with a checkpoint) after this many minutes of training."""
     threads: int | None = None
@@ -79,15 +83,18 @@ def run(argv: list[str] | None = None) -> dict:
     args = tyro.cli(Args, args=argv)
     from ms_graspcorrect.training import evaluate as ev
     from ms_graspcorrect.training.data import PairDataset
-    from ms_graspcorrect.training.trainer import train
+    from ms_graspcorrect.training.trainer import check_run_folder, train
 
+    if args.resume and args.overwrite:
+        raise ValueError("--resume and --overwrite exclude each other")
+    check_run_folder(args.out, args.resume, args.overwrite)  # before the data load
     if args.threads:
         torch.set_num_threads(args.threads)
     cfg = build_config(args)
     data = PairDataset.load(list(args.data), goal=cfg.goal, image_size=cfg.model.image_size,
                             goal_files=list(args.goal_files) or None, tasks=args.tasks)
-    res = train(cfg, data, args.out, resume=args.resume, device=args.device, progress=not args.quiet,
-                time_limit_s=args.time_limit_min * 60 if args.time_limit_min else None)
+    res = train(cfg, data, args.out, resume=args.resume, overwrite=args.overwrite, device=args.device,
+                progress=not args.quiet, time_limit_s=args.time_limit_min * 60 if args.time_limit_min else None)
     policy = res.pop("policy")
     if res["rank"] == 0:
         if args.evaluate:
@@ -101,8 +108,7 @@ def run(argv: list[str] | None = None) -> dict:
     return res
 
 
-def main(argv: list[str] | None = None) -> None:
-    run(argv)  # console scripts exit with what main returns: nothing means status 0
+main = guarded(run)
 
 
 if __name__ == "__main__":

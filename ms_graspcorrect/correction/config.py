@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from ms_graspcorrect.cameras import PRE_GRASP_WINDOW
 
 SNAPSHOTS = ("physx", "full", "robot")
-CORRECTIONS = ("minimal", "proposal")
+CORRECTIONS = ("gated", "minimal", "proposal")
 
 
 @dataclass(frozen=True)
@@ -15,9 +15,12 @@ class CorrectionConfig:
     """How the hook triggers, decides, bounds and executes a correction.
 
     Attributes:
-        correction: ``minimal`` (default): keep a stable policy grasp, else the nearest stable
-            grasp (:mod:`.grasp_choice`); ``proposal``: always go to the route's grasp (the first
-            round's behaviour, for comparison).
+        correction: ``gated`` (default): keep a stable policy grasp that the prior accepts (the
+            gate, :mod:`.grasp_choice`); a grasp it rejects goes to the route's grasp (the
+            detector's contacts) when that is stable and lands well inside the prior (with the
+            search's margins), else to the nearest stable grasp; ``minimal``: the same gate, and
+            a rejected grasp always goes to the nearest stable grasp; ``proposal``: always go to
+            the route's grasp (the first round's behaviour, for comparison).
         grasp_prior: the task's grasp prior (:mod:`.grasp_prior`): ``"auto"`` (default: the
             packaged prior of the env's task, if there is one), a JSON path, a ``GraspPrior`` or
             ``None`` (the stability model alone).
@@ -59,12 +62,15 @@ class CorrectionConfig:
             in the ``minimal`` correction, for the chosen grasp's contacts).
         keep_images: keep each record's stage images in ``records`` after they were written (by
             default they are dropped once logged, so that a long run's memory stays flat).
+        max_records: how many of the latest records the hook keeps in ``records`` (a bounded
+            deque: older ones are dropped; they are in corrections.jsonl when ``log_dir`` is
+            set). ``None`` keeps every record of the wrapper's life; 0 keeps none.
         max_corrections: per env and episode.
         log_dir: write corrections.jsonl and the stage images here.
         rerun_path: also write a rerun recording (.rrd) here.
     """
 
-    correction: str = "minimal"
+    correction: str = "gated"
     grasp_prior: object = "auto"
     route: str = "geometric"
     checkpoint: str | None = None
@@ -87,6 +93,7 @@ class CorrectionConfig:
     snapshot: str = "physx"
     compose_goal: bool = True
     keep_images: bool = False
+    max_records: int | None = 100
     max_corrections: int = 1
     log_dir: str | None = None
     rerun_path: str | None = None

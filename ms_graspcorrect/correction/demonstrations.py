@@ -74,9 +74,10 @@ def _rename_robot(state: dict, u) -> dict:
 
 def trajectory_grasps(h5_path: str | Path, env, window: int = PRE_GRASP_WINDOW,
                       max_episodes: int | None = None) -> list[tuple[ObjectModel, np.ndarray, dict]]:
-    """(object model from the pre-grasp view, TCP (4, 4) at the grasp, episode info) per episode
-    of a ManiSkill trajectory file whose grasp moment could be found; ``env`` must be the task's
-    env with the hand camera (``make_env``)."""
+    """(object model from the pre-grasp view, TCP (4, 4) at the grasp, episode info: id, step,
+    and ``success`` as the file records it, else ``None``) per episode of a ManiSkill trajectory
+    file whose grasp moment could be found; ``env`` must be the task's env with the hand camera
+    (``make_env``)."""
     import h5py
     from mani_skill.trajectory.utils import dict_to_list_of_dicts
 
@@ -110,7 +111,7 @@ def trajectory_grasps(h5_path: str | Path, env, window: int = PRE_GRASP_WINDOW,
                     model = ObjectModel.before_grasp(ObjectView.from_frame(pre, mask), pre.segmentation[0],
                                                      robot_segmentation_ids(env), tcp)
                     out.append((model, tcp,
-                                dict(episode_id=ep["episode_id"], step=int(t))))
+                                dict(episode_id=ep["episode_id"], step=int(t), success=ep.get("success"))))
                 break
     return out
 

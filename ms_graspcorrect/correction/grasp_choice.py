@@ -100,10 +100,12 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
                  stability: StabilityConfig | None = None, config: ChoiceConfig | None = None) -> GraspChoice:
     """Keep the policy's grasp or pick the nearest stable one (see the module docstring).
 
-    ``proposals``: a list of (source, (4, 4) pose), or a callable ``proposals(nothing_found)``
-    returning one, called only when the policy's grasp is not kept (so that a detection stage
+    ``proposals``: a list of (source, (4, 4) pose[, intent]), or a callable
+    ``proposals(nothing_found)`` returning one, called only when the policy's grasp is not kept (so that a detection stage
     runs only then); ``nothing_found`` tells it that the search found no stable grasp nearby, and
-    a proposal then needs only pass without the margins."""
+    a proposal then needs only pass without the margins. A preferred proposal with ``intent`` (a
+    VLM's contacts, which carry the instruction's intent) passes without the margins too; one
+    without (the offline detector's) must land well inside the prior, like the minimal grasp."""
     c, sc = config or ChoiceConfig(), stability or StabilityConfig()
     frame = ObjectFrame.from_model(model)
     policy_tcp = np.asarray(policy_tcp, dtype=np.float64)
@@ -111,7 +113,7 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
     feats = {k: round(float(v[0]), 3) for k, v in grasp_features(frame, model, policy_tcp[None]).items()}
     policy = dict(a.summary(0), prior_ok=bool(prior_ok[0]), features=feats,
                   object=dict(extents_mm=(frame.extents * 1000).round(1).tolist(), period_deg=frame.period_deg,
-                              polarity=frame.polarity, complete=model.complete))
+                              polarity=frame.polarity, complete=model.complete, rim_fit=frame.circle))
     if ok[0]:
         return GraspChoice(True, "policy-grasp-stable", policy=policy)
     why = a.reason[0] or "outside the task's grasp prior"
@@ -125,7 +127,7 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
     coarse = np.arange(-c.reach, c.reach + 1e-9, c.coarse_step)
     turned = rotate_about_approach(base, yaws)
     cands = _shifted(turned, coarse)
-    if prior is not None and model.complete:  # also where the prior says, however far
+    if prior is not None and (model.complete or frame.measured):  # also where the prior says, however far
         cands = np.concatenate([cands, _shifted(_at_prior(turned, frame, model, prior), np.array([-c.coarse_step, 0.0, c.coarse_step]))])
     av, _, okv = _verdict(model, frame, prior, cands, half_span, sc, c.margin, c.prior_margin)
     cost = _cost(policy_tcp, cands, c)
@@ -144,10 +146,11 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
 
     if callable(proposals):
         proposals = proposals(best is None)
-    for name, pose in proposals or []:
+    for name, pose, *intent in proposals or []:
         pose = np.asarray(pose, dtype=np.float64)
         # With nothing found nearby, a proposal need only be stable and accepted (no margin).
-        margins = (c.margin, c.prior_margin) if best is not None and not prefer_proposal else (1.0, 1.0)
+        strict = best is not None and not (prefer_proposal and intent and intent[0])
+        margins = (c.margin, c.prior_margin) if strict else (1.0, 1.0)
         ap, _, okp = _verdict(model, frame, prior, pose[None], half_span, sc, *margins)
         n_cands += 1
         if not okp[0]:

@@ -93,7 +93,8 @@ class GraspCorrect(gym.Wrapper):
         self._episode = -1
         self.writer = RecordWriter(c)
         self._warm = False
-        self.records: list[CorrectionRecord] = []  # every record of this wrapper's life
+        # The latest records of this wrapper's life (config.max_records of them; None: all).
+        self.records: deque[CorrectionRecord] = deque(maxlen=c.max_records)
         self._reset_buffers()
 
     # ------------------------------------------------------------------ episode
@@ -108,6 +109,10 @@ class GraspCorrect(gym.Wrapper):
         self._last_open = torch.ones(b)
 
     def reset(self, **kwargs):
+        from ms_graspcorrect.maniskill import OUTER_RECORDER_MESSAGE, outer_recorder
+
+        if outer_recorder(self) is not None:  # it would record the policy's ignored actions
+            raise ValueError(OUTER_RECORDER_MESSAGE)
         for b, rec in enumerate(self._active):  # a correction the episode's end cut off
             if rec is not None:
                 rec.outcome, rec.executed_steps = "interrupted", int(self._queue_pos[b])
@@ -275,17 +280,21 @@ class GraspCorrect(gym.Wrapper):
         else:
             t0 = time.perf_counter()
             vlm = self.detector.selector.name != "offline-geometry"
-            prefer = self.route.needs_goal_image or vlm
+            prefer = self.route.needs_goal_image or vlm or c.correction == "gated"
             detect = c.detect == "always" or (c.detect == "auto" and prefer)
 
             def proposals(nothing_found: bool):
                 if not (detect or (nothing_found and c.detect != "never")):
                     return []
                 pose = self._proposal(b, rec, stages)
-                return [] if pose is None else [(self.route.name, pose)]
+                # Intent: contacts a VLM chose (not its offline fallback's), or a GCBC action.
+                intent = self.route.needs_goal_image or (vlm and not rec.detection_fallback)
+                return [] if pose is None else [(self.route.name, pose, intent)]
 
             choice = choose_grasp(model, tcp, half_span, self.prior, proposals=proposals, prefer_proposal=prefer)
-            rec.policy_grasp, rec.chosen_grasp, rec.reason = choice.policy, choice.chosen or None, choice.reason
+            fallback = rec.reason if rec.detection_fallback and rec.reason else ""
+            rec.policy_grasp, rec.chosen_grasp = choice.policy, choice.chosen or None
+            rec.reason = choice.reason + (f"; {fallback}" if fallback else "")
             self._stage(rec, "choice", t0 + sum(rec.seconds.get(k, 0.0) for k in ("detection", "goal", "route")))
             if choice.keep:
                 return None
@@ -329,13 +338,19 @@ class GraspCorrect(gym.Wrapper):
             t0 = time.perf_counter()
             det = self.detector.detect(st["view"], rec.description, st["tcp_pre"][:3, 1], st["base_m"][:3, 3],
                                        keep_images=c.log_dir is not None)
-            rec.detection_ok, rec.vlm_calls = det.ok, det.vlm_calls
+            rec.note_detection(det)  # ok, VLM calls, backend, fallback and why
             for k, img in det.images.items():
                 rec.images[f"detection_{k}"] = img
             self._stage(rec, "detection", t0)
+            if det.unavailable:  # a VLM failed and the offline fallback is off: keep the policy's grasp, in every mode
+                from ms_graspcorrect.detection.detector import DetectionUnavailable
+
+                raise DetectionUnavailable(f"detection failed: {det.reason}")
             if not det.ok:
                 rec.reason = f"detection failed: {det.reason}"
                 return None
+            if det.fallback and not rec.reason:
+                rec.reason = f"detected by the offline fallback ({det.fallback_reason})"
             contacts = np.array([det.left_world, det.right_world], dtype=np.float64)
             if rec.contacts is None:
                 rec.contacts = contacts.round(5).tolist()

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ms_graspcorrect.jsonl import append_row
+from ms_graspcorrect.jsonl import append_row, open_append
 
 
 @dataclass
@@ -34,6 +34,10 @@ class CorrectionRecord:
     policy_grasp: dict | None = None  # the gate's verdict: stability features, prior, object frame
     chosen_grasp: dict | None = None  # the chosen grasp's features, source and cost
     detection_ok: bool | None = None
+    detection_backend: str = ""  # who chose the contacts: the VLM's name, "offline-geometry", ..., "none"
+    detection_fallback: bool | None = None  # a VLM answer was unusable and the offline fallback stood in
+    detection_fallback_reason: str = ""  # why: "<kind>: <message> (xN); ...", e.g. "connection-refused: ..."
+    vlm_errors: dict = field(default_factory=dict)  # failure kind -> count
     goal_ok: bool | None = None
     goal_reason: str = ""
     executed_steps: int = 0
@@ -42,6 +46,13 @@ class CorrectionRecord:
 
     def to_json(self) -> dict:
         return {k: v for k, v in asdict(self).items() if k != "images"}
+
+    def note_detection(self, det) -> None:
+        """Copy a :class:`~ms_graspcorrect.detection.detector.GraspDetection`'s outcome: whether it
+        found contacts, the VLM calls, who answered, and whether and why the fallback did."""
+        self.detection_ok, self.vlm_calls = det.ok, det.vlm_calls
+        self.detection_backend, self.detection_fallback = det.backend, det.fallback
+        self.detection_fallback_reason, self.vlm_errors = det.fallback_reason or "", dict(det.vlm_errors)
 
 
 class RecordWriter:
@@ -63,7 +74,7 @@ class RecordWriter:
                 img_dir.mkdir(parents=True, exist_ok=True)
                 for name, img in rec.images.items():
                     save_png(img_dir / f"{name}.png", img)
-            with (folder / "corrections.jsonl").open("a") as f:
+            with open_append(folder / "corrections.jsonl") as f:
                 append_row(f, rec.to_json())
         if c.rerun_path is not None:
             self._write_rerun(rec)

@@ -275,9 +275,22 @@ def assess(model: ObjectModel, poses: np.ndarray, half_span: float,
         hid = (np.abs(qx) <= c.pad_half_width) & (np.abs(qy) <= half_span) & model.hidden_edge[None]
         for j in range(c.bins):
             unknown[:, j] = (hid & (qx >= edges[j]) & (qx <= edges[j + 1])).any(1)
-    known = np.maximum(c.bins - unknown.sum(1), 0)
-    touched = np.minimum((face_lo & ~unknown).sum(1), (face_hi & ~unknown).sum(1))
-    patch = np.where(known > 0, touched / np.maximum(known, 1), 1.0)
+    # On a cut-off view a finger can also hide one side's outline inside the image: there the
+    # object's top (its interior points) reaches past the bin's first outline point on that side
+    # by more than a face could, so that side cannot tell about the bin either.
+    unknown_lo, unknown_hi = unknown.copy(), unknown.copy()
+    if not model.complete:
+        inner = slab & ~model.edge[None] & (qz <= c.pad_half_length)
+        for j in range(c.bins):
+            inb = inner & (qx >= edges[j]) & (qx <= edges[j + 1])
+            in_lo, in_hi = np.where(inb, qy, inf).min(1), np.where(inb, qy, -inf).max(1)
+            unknown_lo[:, j] |= inb.any(1) & (in_lo < np.where(occupied[:, j], lo_b[:, j], inf) - reach)
+            unknown_hi[:, j] |= inb.any(1) & (in_hi > np.where(occupied[:, j], hi_b[:, j], -inf) + reach)
+    shares = []
+    for face, unk in ((face_lo, unknown_lo), (face_hi, unknown_hi)):
+        known = np.maximum(c.bins - unk.sum(1), 0)
+        shares.append(np.where(known > 0, (face & ~unk).sum(1) / np.maximum(known, 1), 1.0))
+    patch = np.minimum(*shares)
 
     # Height overlap of the pads with the object, along the approach.
     tip = c.pad_half_length

@@ -8,11 +8,17 @@ single one in the last; new candidates are drawn from a 1D Gaussian along the co
 length around the kept ones (object-aware sampling). The ablations of the paper's Table 3 switch
 off grasp-guided prompting (a generic description) and/or object-aware sampling (PIVOT-style 2D
 Gaussian sampling over the whole image).
+
+When a VLM's answer is unusable (unreachable, refused, unparseable) the round falls back to the
+offline selector, and the detection says so: ``backend`` names who chose the contacts,
+``fallback`` whether something offline stood in and ``fallback_reason`` why. With
+``offline_fallback=False`` such a detection fails instead (``ok`` False, the reason given).
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -22,6 +28,17 @@ import numpy as np
 from .annotate import annotate
 from .geometry import EmptyMaskError, ObjectView, object_cloud, ordered_contour
 from .selectors import Candidates, CandidateSelector, Choice, OfflineGeometrySelector, SceneContext, contour_index
+
+log = logging.getLogger(__name__)
+OFFLINE = OfflineGeometrySelector.name
+
+
+class DetectionUnavailable(RuntimeError):
+    """No backend produced the contacts: the VLM failed and the offline fallback is disabled."""
+
+
+class _NoBackend(Exception):
+    pass
 
 
 @dataclass(frozen=True)
@@ -92,8 +109,18 @@ class GraspDetection:
     rounds: list = field(default_factory=list)
     vlm_calls: int = 0
     seconds: float = 0.0
-    backend: str = ""
+    backend: str = ""  # who chose the contacts: the selector, "offline-geometry", "<vlm>+offline-geometry", or "none"
+    selector: str = ""  # the selector asked first
+    fallback: bool = False  # a VLM answer was unusable and something offline stood in (descriptions or rounds)
+    fallback_rounds: int = 0  # rounds the offline selector answered instead of the VLM
+    fallback_reason: str | None = None  # the VLM's failures: "<kind>: <message> (xN); ..."
+    vlm_errors: dict = field(default_factory=dict)  # failure kind -> count
     images: dict = field(default_factory=dict, repr=False)  # name -> annotated RGB image
+
+    @property
+    def unavailable(self) -> bool:
+        """No backend produced the contacts (a VLM failed, the offline fallback is disabled)."""
+        return self.backend == "none"
 
     def save(self, folder: Path | str) -> Path:
         """Write ``detection.json`` and one PNG per round into ``folder``."""
@@ -117,12 +144,19 @@ class GraspDetector:
             :class:`~ms_graspcorrect.detection.selectors.VLMSelector` for a real VLM. When a VLM's
             answer is unusable, that round falls back to the offline selector (recorded).
         config: the iterative VQA's settings.
+        offline_fallback: let the offline selector answer for a failed VLM (default). False: a
+            VLM that gives no answer to the description or no usable ids in a round ends the
+            detection at once with ``ok`` False and ``backend`` ``"none"``.
     """
 
-    def __init__(self, selector: CandidateSelector | None = None, config: DetectionConfig | None = None):
+    def __init__(self, selector: CandidateSelector | None = None, config: DetectionConfig | None = None,
+                 offline_fallback: bool = True):
         self.selector = selector or OfflineGeometrySelector()
         self.fallback = OfflineGeometrySelector()
         self.config = config or DetectionConfig()
+        self.offline_fallback = offline_fallback
+        self._offline = isinstance(self.selector, OfflineGeometrySelector)
+        self._warned: set[str] = set()
 
     def detect(self, view: ObjectView, task_desc: str, hand_closing_world: np.ndarray,
                robot_base_world: np.ndarray | None = None, keep_images: bool = True) -> GraspDetection:
@@ -141,18 +175,34 @@ class GraspDetector:
         try:
             contour = ordered_contour(view.mask)
         except EmptyMaskError as e:
-            return GraspDetection(ok=False, reason=str(e), backend=self.selector.name,
+            return GraspDetection(ok=False, reason=str(e), backend=self.selector.name, selector=self.selector.name,
                                   seconds=time.perf_counter() - start)
         ctx = SceneContext(view, contour, object_cloud(view), np.asarray(hand_closing_world, float),
                            np.asarray(robot_base_world, float))
         rng = np.random.default_rng(cfg.seed)
-        det = GraspDetection(ok=False, backend=self.selector.name)
-        desc, choice = self.selector.describe(task_desc, view.rgb, cfg.grasp_guided_prompting)
-        det.vlm_calls += choice.vlm_calls
-        det.descriptions = dict(left=desc.left, right=desc.right, rule=desc.rule, prompt=choice.prompt,
-                                raw_answer=choice.raw)
-        left = self._iterate(view, ctx, rng, desc.left, "left", None, det, keep_images)
-        right = self._iterate(view, ctx, rng, desc.right, "right", left, det, keep_images)
+        det = GraspDetection(ok=False, backend=self.selector.name, selector=self.selector.name)
+        failures: list[tuple[str, str]] = []
+        try:
+            desc, choice = self.selector.describe(task_desc, view.rgb, cfg.grasp_guided_prompting)
+            det.vlm_calls += choice.vlm_calls
+            det.descriptions = dict(left=desc.left, right=desc.right, rule=desc.rule, prompt=choice.prompt,
+                                    raw_answer=choice.raw)
+            if choice.kind is not None:
+                failures.append((choice.kind, choice.error or ""))
+                if choice.raw is None and not self.offline_fallback:
+                    raise _NoBackend("the grasp description")
+            left = self._iterate(view, ctx, rng, desc.left, "left", None, det, keep_images, failures)
+            right = self._iterate(view, ctx, rng, desc.right, "right", left, det, keep_images, failures)
+        except _NoBackend as e:
+            det.backend, det.vlm_errors = "none", _counts(failures)
+            det.reason = (f"no backend produced the contacts: {self.selector.name} failed at {e} "
+                          f"({summarize_failures(failures)}) and the offline fallback is disabled")
+            if "none" not in self._warned:
+                self._warned.add("none")
+                log.warning("%s", det.reason)
+            det.seconds = time.perf_counter() - start
+            return det
+        self._note(det, failures)
         det.left_px, det.right_px = left.tolist(), right.tolist()
         top = view.backproject(np.stack([left, right]))
         top[:, 2] = np.maximum(top[:, 2] - cfg.grasp_depth, cfg.support_z + cfg.min_contact_height)
@@ -166,7 +216,22 @@ class GraspDetector:
         det.seconds = time.perf_counter() - start
         return det
 
-    def _iterate(self, view, ctx, rng, description, jaw, left_px, det, keep_images) -> np.ndarray:
+    def _note(self, det: GraspDetection, failures: list[tuple[str, str]]) -> None:
+        """Fill in who answered and why a fallback did; warn once per failure kind."""
+        if self._offline:
+            det.backend = OFFLINE
+            return
+        n, total = det.fallback_rounds, len(det.rounds)
+        det.backend = self.selector.name if n == 0 else OFFLINE if n == total else f"{self.selector.name}+{OFFLINE}"
+        det.fallback, det.vlm_errors = bool(failures), _counts(failures)
+        det.fallback_reason = summarize_failures(failures) if failures else None
+        for kind, msg in failures:
+            if kind not in self._warned and kind != "circuit-open":  # the client warned of an open circuit
+                self._warned.add(kind)
+                log.warning("VLM %s gave an unusable answer (%s: %s); the offline fallback answered",
+                            self.selector.name, kind, msg)
+
+    def _iterate(self, view, ctx, rng, description, jaw, left_px, det, keep_images, failures) -> np.ndarray:
         cfg = self.config
         chosen_pts: np.ndarray | None = None
         chosen_arc: np.ndarray | None = None
@@ -179,10 +244,17 @@ class GraspDetector:
             choice = self.selector.choose(img, cands, ctx, description, top_n, jaw, left_px)
             fallback = None
             if not choice.ids:
-                fallback = f"unusable answer ({choice.rule}; {choice.error or 'no valid ids'}): offline selector"
+                kind, error = choice.kind or "no-candidate", choice.error or "no valid ids"
+                if not self._offline:
+                    failures.append((kind, error))
+                    if not self.offline_fallback:
+                        det.vlm_calls += choice.vlm_calls
+                        raise _NoBackend(f"the {jaw} jaw's round {r}")
+                    det.fallback_rounds += 1
+                fallback = f"unusable answer ({choice.rule}; {kind}: {error}): offline selector"
                 backup = self.fallback.choose(img, cands, ctx, description, top_n, jaw, left_px)
                 choice = Choice(backup.ids or (0,), choice.prompt, choice.raw, choice.rule, choice.seconds,
-                                choice.vlm_calls, choice.error)
+                                choice.vlm_calls, choice.error, choice.kind)
             det.vlm_calls += choice.vlm_calls
             ids = list(choice.ids)
             if keep_images:
@@ -218,6 +290,22 @@ class GraspDetector:
         idx = np.array([contour_index(contour, p) for p in pixels])
         dist = np.linalg.norm(contour.points[idx] - pixels, axis=1)
         return Candidates(pixels, np.full(n, np.nan), contour.normals[idx], dist)
+
+
+def _counts(failures: list[tuple[str, str]]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for kind, _ in failures:
+        out[kind] = out.get(kind, 0) + 1
+    return out
+
+
+def summarize_failures(failures: list[tuple[str, str]]) -> str:
+    """``"<kind>: <first message> (xN); ..."`` per failure kind, in order of appearance."""
+    first: dict[str, str] = {}
+    for kind, msg in failures:
+        first.setdefault(kind, msg)
+    counts = _counts(failures)
+    return "; ".join(f"{k}: {m}" + (f" (x{counts[k]})" if counts[k] > 1 else "") for k, m in first.items())
 
 
 def _near_mask(mask: np.ndarray, p, radius: int = 1) -> bool:

@@ -15,6 +15,7 @@ has), never from simulator state:
 
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import dataclass
 from typing import Protocol
@@ -23,7 +24,7 @@ import numpy as np
 
 from .geometry import Contour, ObjectCloud, ObjectView, march_across
 from .prompts import JawDescriptions, grasp_prompt, parse_jaw_descriptions, parse_points, vqa_prompt
-from .vlm import VLM
+from .vlm import VLM, OpenAIChatVLM, VLMConfig, VLMReply
 
 GRIPPER_MAX_WIDTH = 0.075  # m; the Panda opens to 0.08, keep a margin for the approach
 
@@ -47,6 +48,9 @@ class Candidates:
 
 @dataclass
 class Choice:
+    """A selector's answer; ``kind`` and ``error`` say why it is unusable (see :class:`~.vlm.VLMReply`:
+    a transport kind, ``circuit-open``, or ``unparseable`` for an answer the parsers cannot read)."""
+
     ids: tuple[int, ...]
     prompt: str
     raw: str | None
@@ -54,6 +58,7 @@ class Choice:
     seconds: float = 0.0
     vlm_calls: int = 0
     error: str | None = None
+    kind: str | None = None
 
 
 class CandidateSelector(Protocol):
@@ -91,13 +96,56 @@ class VLMSelector:
         prompt = grasp_prompt(task_desc)
         reply = self.vlm.ask(prompt, [image])
         d = parse_jaw_descriptions(reply.text)
-        return d, Choice((), prompt, reply.text, d.rule, reply.seconds, reply.attempts, reply.error)
+        kind, error = _failure(reply, d.rule != "generic", "no 'Left: ... Right: ...' sentences")
+        return d, Choice((), prompt, reply.text, d.rule, reply.seconds, reply.attempts, error, kind)
 
     def choose(self, annotated, cands, context, description, top_n, jaw, left_px):
         prompt = vqa_prompt(description, top_n, right_jaw=jaw == "right")
         reply = self.vlm.ask(prompt, [annotated])
         parsed = parse_points(reply.text, len(cands.pixels), top_n)
-        return Choice(parsed.ids, prompt, reply.text, parsed.rule, reply.seconds, reply.attempts, reply.error)
+        kind, error = _failure(reply, bool(parsed.ids), f"no candidate ids in 0..{len(cands.pixels) - 1}")
+        return Choice(parsed.ids, prompt, reply.text, parsed.rule, reply.seconds, reply.attempts, error, kind)
+
+
+def _failure(reply: VLMReply, parsed: bool, what: str) -> tuple[str | None, str | None]:
+    """(kind, error) of an unusable reply: the backend's own, or ``unparseable`` for a text the
+    parser could not read."""
+    if reply.text is None:
+        return reply.kind or "error", reply.error or "no answer"
+    if not parsed:
+        return "unparseable", f"unparseable answer ({what}): {reply.text[:80]!r}"
+    return None, None
+
+
+def vlm_selector_from_cli(base_url: str | None, model: str | None = None, api_key_env: str | None = None,
+                          **config) -> VLMSelector | None:
+    """The selector that CLI flags ``--vlm-base-url``, ``--vlm-model`` and ``--vlm-api-key-env`` ask for.
+
+    ``base_url`` None: ``None`` (the detector's offline selector); then the other two must be
+    None too. Otherwise a :class:`VLMSelector` over :class:`~.vlm.OpenAIChatVLM`; ``model``
+    defaults as in :class:`~.vlm.VLMConfig`. The API key is read from the environment variable
+    named ``api_key_env`` only (None: no key, e.g. a local server; ``$OPENAI_API_KEY`` is not read
+    implicitly), so it never appears on a command line. ``config``: other :class:`~.vlm.VLMConfig`
+    fields (``timeout_s``, ``max_retries``, ``failure_threshold``, ``cooldown_s``, ...).
+
+    Raises ``ValueError`` with a one-line message (the CLIs print it and exit 2) for a variable that is named but unset or empty,
+    flags given without a base URL, or an invalid setting.
+    """
+    if base_url is None:
+        if model is not None or api_key_env is not None:
+            raise ValueError("--vlm-model and --vlm-api-key-env need --vlm-base-url "
+                             "(the endpoint, e.g. http://localhost:11434/v1)")
+        return None
+    key = ""
+    if api_key_env is not None:
+        key = os.environ.get(api_key_env, "")
+        if not key:
+            state = "empty" if api_key_env in os.environ else "not set"
+            raise ValueError(f"--vlm-api-key-env names ${api_key_env}, which is {state} in the environment")
+    try:
+        return VLMSelector(OpenAIChatVLM(VLMConfig(base_url=base_url, model=model, api_key=key, **config)))
+    except ValueError as e:
+        raise ValueError(f"VLM settings: {e}") from None
 
 
 class OfflineGeometrySelector:

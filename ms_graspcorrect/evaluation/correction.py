@@ -3,8 +3,8 @@
 Conditions:
 
 - ``without``: the policy alone;
-- ``with``: wrapped in :class:`GraspCorrect` with its defaults (the keep-or-correct gate, the
-  minimal correction, the task's packaged grasp prior; no goal image is composed);
+- ``with``: wrapped in :class:`GraspCorrect` with its defaults (the keep-or-correct gate, the gated
+  correction, the task's packaged grasp prior; no goal image is composed);
 - ``oracle``: wrapped, but the corrected pose is the task's reference stable grasp (the same
   execution, the best grasp a correction could pick);
 - ``with-<ablation>``: ``with`` with a detection ablation of the paper's Table 3
@@ -12,11 +12,15 @@ Conditions:
 - ``with-gcbc``: ``with`` whose action comes from a GCBC checkpoint;
 - ``with-policy-depth``: ``with``, the grasp depth kept from the policy instead of the contacts;
 - ``with-no-prior``: ``with`` without the task's grasp prior (the stability model alone);
-- ``with-proposal``: the first round's hook, which always re-grasps where the detector proposes.
+- ``with-proposal``: the first round's hook, which always re-grasps where the detector proposes;
+- ``with-minimal``: ``with``, but a grasp the gate rejects always goes to the nearest stable grasp,
+  never to the detector's (``CorrectionConfig(correction="minimal")``, the second round's default).
 
 With ``blocking`` the hook runs each correction inside the step that triggered it and the loop
 steps the policy every call; otherwise (the default) the loop does not step the policy while the
-hook corrects. Rows record the mode, and resuming never mixes rows of the two.
+hook corrects. Rows record the mode and their run's identity (:mod:`.identity`: hook config,
+prior, checkpoint and policy digests, control mode, version); a resume never serves rows of
+another identity, it refuses them.
 
 Episode ``i`` of seed set ``s`` resets with seed ``1000 * s + i`` in every condition, and a noisy
 policy draws the same noise for the same seed, so the conditions differ only by the hook. While the
@@ -38,40 +42,51 @@ from tqdm import tqdm
 
 from ms_graspcorrect.correction import CorrectionConfig, GraspCorrect
 from ms_graspcorrect.detection.detector import GraspDetector
-from ms_graspcorrect.envs import make_env
-from ms_graspcorrect.jsonl import append_row, read_results
+from ms_graspcorrect.envs import check_task, make_env
+from ms_graspcorrect.jsonl import append_row, open_append, read_results
 
 MAX_STEPS = 300
 CONDITIONS = ("without", "with", "oracle")
 
 
-def hook_for(env, condition: str, checkpoint: str | None = None, log_dir: str | None = None,
-             blocking: bool = False) -> GraspCorrect | None:
-    """The hook a condition wraps ``env`` in (``None`` for ``without``)."""
+def condition_config(condition: str, checkpoint: str | None = None, log_dir: str | None = None,
+                     blocking: bool = False) -> tuple[CorrectionConfig, object] | None:
+    """The hook's settings for a condition: (its config, a detection config or ``None`` for the
+    default detector), or ``None`` for ``without``."""
     from ms_graspcorrect.evaluation.detection import ABLATIONS
 
     if condition == "without":
         return None
     cfg = CorrectionConfig(compose_goal=False, log_dir=log_dir, blocking=blocking)
-    if condition == "with":
-        return GraspCorrect(env, cfg)
-    if condition == "with-no-prior":
-        return GraspCorrect(env, replace(cfg, grasp_prior=None))
-    if condition == "with-proposal":
-        return GraspCorrect(env, replace(cfg, correction="proposal"))
-    if condition == "oracle":
-        return GraspCorrect(env, replace(cfg, route="oracle"))
-    if condition == "with-policy-depth":
-        return GraspCorrect(env, replace(cfg, grasp_depth="policy"))
+    variants = {"with": {}, "with-no-prior": dict(grasp_prior=None), "with-proposal": dict(correction="proposal"),
+                "with-minimal": dict(correction="minimal"), "oracle": dict(route="oracle"),
+                "with-policy-depth": dict(grasp_depth="policy")}
+    if condition in variants:
+        return replace(cfg, **variants[condition]), None
     if condition == "with-gcbc":
         if checkpoint is None:
             raise ValueError("condition 'with-gcbc' needs --checkpoint (a GCBC checkpoint)")
-        return GraspCorrect(env, replace(cfg, route="gcbc", checkpoint=str(checkpoint)))
+        if not Path(checkpoint).is_file():
+            raise FileNotFoundError(f"GCBC checkpoint not found: {checkpoint}")
+        return replace(cfg, route="gcbc", checkpoint=str(checkpoint)), None
     name = condition.removeprefix("with-")
     if condition.startswith("with-") and name in ABLATIONS:
-        return GraspCorrect(env, cfg, detector=GraspDetector(config=ABLATIONS[name]))
+        return cfg, ABLATIONS[name]
     raise ValueError(f"unknown condition {condition!r}: use without, with, oracle, with-gcbc, with-policy-depth, "
-                     f"with-no-prior, with-proposal or with-<{'|'.join(ABLATIONS)}>")
+                     f"with-no-prior, with-proposal, with-minimal or with-<{'|'.join(ABLATIONS)}>")
+
+
+def hook_for(env, condition: str, checkpoint: str | None = None, log_dir: str | None = None,
+             blocking: bool = False, selector=None) -> GraspCorrect | None:
+    """The hook a condition wraps ``env`` in (``None`` for ``without``); ``selector``: a VLM
+    selector for the detector (``detection.selectors.vlm_selector_from_cli``; share one across
+    hooks, so that they share its failure breaker), else the offline one."""
+    spec = condition_config(condition, checkpoint, log_dir, blocking)
+    if spec is None:
+        return None
+    cfg, detection = spec
+    detector = None if detection is None and selector is None else GraspDetector(selector=selector, config=detection)
+    return GraspCorrect(env, cfg, detector=detector)
 
 
 def run_episode(env, hook: GraspCorrect | None, policy, seed: int, max_steps: int = MAX_STEPS,
@@ -102,6 +117,9 @@ def run_episode(env, hook: GraspCorrect | None, policy, seed: int, max_steps: in
         row.update(outcome=r["outcome"], reason=r["reason"], shift_mm=r["shift_mm"], turn_deg=r["turn_deg"],
                    step=r["step"], seconds=r["seconds"], vlm_calls=r["vlm_calls"],
                    policy_grasp=r.get("policy_grasp"), chosen_grasp=r.get("chosen_grasp"))
+        if r.get("detection_backend"):
+            row.update(detection_backend=r["detection_backend"], detection_fallback=r.get("detection_fallback"),
+                       vlm_errors=r.get("vlm_errors"))
     elif hook is not None:
         row.update(outcome="interrupted" if records else "not-triggered")
     return row
@@ -115,19 +133,34 @@ def jobs(tasks, policies, conditions, seed_sets, episodes, first_seed_set: int =
 def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episodes: int = 10,
              shard: int = 0, num_shards: int = 1, policy_dir: str = "results/policies", checkpoint: str | None = None,
              control_mode: str = "pd_joint_pos", first_seed_set: int = 0, progress: bool = True,
-             blocking: bool = False) -> list[dict]:
-    from ms_graspcorrect.baselines.policies import load_policy
+             blocking: bool = False, selector=None) -> list[dict]:
+    """Run the jobs not yet on disk (see the module docstring) and return this run's rows;
+    ``selector``: a VLM selector for every hook's detector (default: offline)."""
+    from ms_graspcorrect.baselines.policies import check_policy_spec, load_policy
+    from ms_graspcorrect.evaluation.identity import check_resume, job_identity, remember
 
     out.mkdir(parents=True, exist_ok=True)
     path = out / "episodes.jsonl"
     mode = "blocking" if blocking else "waiting"
     key = lambda r: (r["task"], r["policy"], r["condition"], r["seed_set"], r["episode"])  # noqa: E731
-    same_mode = lambda r: r.get("mode", "waiting") == mode or r["condition"] == "without"  # noqa: E731 (no hook: no mode)
-    done = {key(r) for r in read_results(path) if same_mode(r)}
     wanted = jobs(tasks, policies, conditions, seed_sets, episodes, first_seed_set)
+    # Every input checked before the first episode: conditions, checkpoint, policy files.
+    for task in tasks:
+        check_task(task)
+        for pol in policies:
+            check_policy_spec(pol, task, policy_dir)
+    vlm = None if selector is None else selector.name
+    idents = {(t, p, c): job_identity(t, p, c, control_mode, policy_dir, checkpoint, blocking, vlm)
+              for t in tasks for p in policies for c in conditions}
+    hashes = {job: remember(out, ident) for job, ident in idents.items()}
+    on_disk: dict[tuple, set] = defaultdict(set)
+    for r in read_results(path):
+        on_disk[key(r)].add(r.get("run"))
+    check_resume(out, on_disk, {j: hashes[j[:3]] for j in wanted}, {hashes[k]: v for k, v in idents.items()})
+    done = {j for j in wanted if hashes[j[:3]] in on_disk.get(j, ())}
     todo = [j for k, j in enumerate(wanted) if k % num_shards == shard and j not in done]
     envs, hooks, pols = {}, {}, {}
-    with path.open("a") as f:
+    with open_append(path) as f:
         for task, pol, cond, s, i in tqdm(todo, desc="episodes", disable=not progress):
             if task not in envs:
                 for env in envs.values():
@@ -135,13 +168,20 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
                 envs, hooks, pols = {task: make_env(task, max_episode_steps=MAX_STEPS, control_mode=control_mode)}, {}, {}
             env = envs[task]
             if cond not in hooks:
-                hooks[cond] = hook_for(env, cond, checkpoint, blocking=blocking)
+                hooks[cond] = hook_for(env, cond, checkpoint, blocking=blocking, selector=selector)
             if pol not in pols:
                 pols[pol] = load_policy(pol, env, task, policy_dir)
             row = run_episode(env, hooks[cond], pols[pol], seed=1000 * s + i)
-            append_row(f, dict(task=task, policy=pol, condition=cond, seed_set=s, episode=i, mode=mode, **row))
-    wanted = set(wanted)  # rows of other runs sharing the file (more episodes, other tasks, the other mode) stay out
-    return [r for r in read_results(path) if key(r) in wanted and same_mode(r)]
+            append_row(f, dict(task=task, policy=pol, condition=cond, seed_set=s, episode=i, mode=mode,
+                               run=hashes[(task, pol, cond)], **row))
+    # Rows of other runs sharing the file (more episodes, other tasks, another identity) stay out;
+    # one row per job (a shard that raced another on the same job wrote a twin).
+    rows, wanted = {}, set(wanted)
+    for r in read_results(path):
+        k = key(r)
+        if k in wanted and r.get("run") == hashes[k[:3]]:
+            rows.setdefault(k, r)
+    return list(rows.values())
 
 
 def summarize(rows: list[dict]) -> dict:

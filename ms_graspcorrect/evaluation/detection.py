@@ -19,7 +19,7 @@ from ms_graspcorrect.detection.geometry import ObjectView
 from ms_graspcorrect.detection.segmenters import SimSegmenter
 from ms_graspcorrect.envs import make_env
 from ms_graspcorrect.grasp_moment import finger_pads
-from ms_graspcorrect.jsonl import append_row, group_by, read_results
+from ms_graspcorrect.jsonl import append_row, group_by, open_append, read_results
 
 
 def reference_contacts(env, seed: int) -> np.ndarray:
@@ -79,7 +79,7 @@ def evaluate(tasks, seeds, out: Path, configs: dict[str, DetectionConfig] | None
     path = out / "detections.jsonl"
     done = {(r["task"], r["seed"], r["config"]) for r in read_results(path)}
     noise = GraspNoise() if noise is None else noise
-    with path.open("a") as f:
+    with open_append(path) as f:
         for task in tasks:
             env = make_env(task)
             todo = [s for s in seeds if any((task, s, name) not in done for name in configs)]

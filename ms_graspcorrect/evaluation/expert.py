@@ -17,7 +17,7 @@ from tqdm import tqdm
 
 from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
 from ms_graspcorrect.envs import make_env
-from ms_graspcorrect.jsonl import append_row, read_results
+from ms_graspcorrect.jsonl import append_row, open_append, read_results
 
 
 @dataclass(frozen=True)
@@ -47,7 +47,7 @@ def run(jobs_: Sequence[Job], out_dir: Path, progress: bool = True) -> list[dict
     done = {f"{r['task']}|{r['noise_scale']:g}|{r['seed']}" for r in read_results(path)}
     todo = [j for j in jobs_ if j.key not in done]
     envs, experts = {}, {}
-    with path.open("a") as f:
+    with open_append(path) as f:
         for job in tqdm(todo, desc="expert episodes", disable=not progress, unit="ep"):
             if job.task not in envs:
                 envs[job.task] = make_env(job.task)

@@ -24,7 +24,7 @@ from ms_graspcorrect.envs import make_env
 from ms_graspcorrect.goal import GoalComposer, GoalConfig, GoalImage, image_psnr, image_ssim, mask_iou
 from ms_graspcorrect.grasp_moment import (HAND_CAMERA, GraspMoment, close_and_read_pads, robot_segmentation_ids,
                                           run_to_grasp)
-from ms_graspcorrect.jsonl import append_row, group_by, read_results
+from ms_graspcorrect.jsonl import append_row, group_by, open_append, read_results
 
 CONFIGS = {
     "telea": GoalConfig(inpainter="telea"),
@@ -149,7 +149,7 @@ def evaluate(tasks, seeds, out: Path, configs: dict[str, GoalConfig] | None = No
     out.mkdir(parents=True, exist_ok=True)
     path = out / "goals.jsonl"
     done = {(r["task"], r["seed"], r["config"]) for r in read_results(path)}
-    with path.open("a") as f:
+    with open_append(path) as f:
         for task in tasks:
             env = make_env(task)
             todo = [s for s in seeds if any((task, s, n) not in done for n in configs)]

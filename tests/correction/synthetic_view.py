@@ -10,12 +10,14 @@ from ms_graspcorrect.detection.geometry import ObjectView
 
 def box_view(length: float, width: float, height: float, yaw_deg: float = 0.0, center=(0.0, 0.0),
              dark_end: bool = False, size: int = 200, focal: float = 220.0, camera_height: float = 0.35,
-             disc: bool = False) -> ObjectView:
+             disc: bool = False, cross: bool = False, camera_xy=None) -> ObjectView:
     """The box's top face (+x half dark when ``dark_end``: a peg's coloured head) from above; with
-    ``disc``, a cylinder's (diameter ``length``)."""
+    ``disc``, a cylinder's (diameter ``length``); with ``cross``, a plus of two such bars. The
+    camera looks down from above ``camera_xy`` (default: the box's centre)."""
     k = np.array([[focal, 0, size / 2], [0, focal, size / 2], [0, 0, 1.0]])
     rot = np.diag([1.0, -1.0, -1.0])  # world -> camera: looking down, image y toward world -y
-    cam = np.array([center[0], center[1], camera_height])
+    cam_xy = center if camera_xy is None else camera_xy
+    cam = np.array([cam_xy[0], cam_xy[1], camera_height])
     ext = np.c_[rot, -rot @ cam]
     v, u = np.mgrid[0:size, 0:size]
     rays = np.stack([(u - size / 2) / focal, (v - size / 2) / focal, np.ones_like(u, dtype=float)], -1)
@@ -27,6 +29,8 @@ def box_view(length: float, width: float, height: float, yaw_deg: float = 0.0, c
     rel = world[..., :2] - np.asarray(center)
     s, t = rel @ major, rel @ minor
     mask = (np.hypot(s, t) <= length / 2) if disc else (np.abs(s) <= length / 2) & (np.abs(t) <= width / 2)
+    if cross:
+        mask |= (np.abs(t) <= length / 2) & (np.abs(s) <= width / 2)
     depth = np.where(mask, d_top, camera_height)
     rgb = np.full((size, size, 3), 120, np.uint8)
     rgb[mask] = (230, 230, 230)

@@ -83,6 +83,85 @@ def test_a_prior_moves_a_centre_grasp_to_where_the_demonstrations_grasp():
     assert not mirrored.keep and mirrored.pose[0, 3] < 0  # the same offset at the head's end is wrong
 
 
+def test_prior_tolerances_from_floors_and_from_outcomes():
+    """Identical demonstrations: the floors admit a 20 deg turn. Labelled attempts: the tolerance
+    is how far the successes reach, with no floor."""
+    m = model_of(**BAR)
+    demos = [(m, top_down_tcp(0.0, 0.0, 0.02, 90))] * 5
+    turned = grasp_features(ObjectFrame.from_model(m), m, top_down_tcp(0.0, 0.0, 0.02, 90 + 20)[None])
+    frame = ObjectFrame.from_model(m)
+    assert fit_prior(demos, "bar").accepts(turned, frame)[0]
+    shifts = np.linspace(-0.04, 0.04, 9)  # along the bar (across the closing line): solved within 2 cm
+    attempts = [(m, top_down_tcp(x, 0.0, 0.02, 90)) for x in shifts]
+    prior = fit_prior(attempts, "bar", outcomes=[abs(y) <= 0.02 + 1e-9 for y in shifts])
+    assert prior.tolerance_from == "outcomes" and prior.across[0] == 0.0
+    half = ObjectFrame.from_model(m).extents[0] / 2
+    assert prior.across[1] == pytest.approx(0.02 / half, rel=0.15)
+    with pytest.raises(ValueError, match="outcomes for"):
+        fit_prior(attempts, "bar", outcomes=[True])
+
+
+def test_a_finger_hiding_one_sides_outline_on_a_cut_off_view_is_not_a_patch_off_the_object():
+    """On a cut-off view a finger may hide a stretch of one side's outline while the object's top
+    is seen up to it: the pad's bins there cannot tell, so a centred grasp on a peg stays stable.
+    A view claiming to be complete with the same gap, or pads past the peg's end, do not."""
+    from dataclasses import replace
+
+    m = model_of(**PEG)
+    xy = m.points[:, :2]
+    gap = m.edge & (xy[:, 1] < -0.015) & (xy[:, 0] > -0.003) & (xy[:, 0] < 0.012)  # most of the pad
+    keep = ~gap
+    cut = replace(m, points=m.points[keep], colors=m.colors[keep], edge=m.edge[keep], tangent=m.tangent[keep],
+                  straight=m.straight[keep], hidden_edge=m.hidden_edge[keep], complete=False)
+    grasp = top_down_tcp(0.0, 0.0, 0.02, 90)[None]
+    assert assess(m, grasp, half_span=0.04).stable[0]
+    a = assess(cut, grasp, half_span=0.04)
+    assert a.stable[0], a.summary(0)
+    full = assess(replace(cut, complete=True), grasp, half_span=0.04)
+    assert not full.stable[0] and full.reason[0] == "patch-off-object"
+    past_end = assess(cut, top_down_tcp(0.105, 0.0, 0.02, 90)[None], half_span=0.04)
+    assert not past_end.stable[0] and past_end.reason[0] == "patch-off-object", past_end.summary(0)
+
+
+def test_a_cut_off_cups_centre_comes_from_its_rim_so_its_offset_is_checked():
+    """A 6 cm cup whose view runs out of the image: its centre and size are fitted to the visible
+    rim, so a grasp 2 cm off its centre is measured (and refused by a centred prior) instead of
+    going unchecked as on other cut-off views."""
+    view = box_view(length=0.06, width=0.06, height=0.05, disc=True, center=(0.0, 0.10), camera_xy=(0.0, 0.0),
+                    camera_height=0.3)
+    m = ObjectModel.from_view(view)
+    assert not m.complete
+    frame = ObjectFrame.from_model(m)
+    assert frame.circle and frame.period_deg is None
+    assert np.linalg.norm(frame.center - [0.0, 0.10]) < 0.002 and frame.extents[0] == pytest.approx(0.06, abs=0.003)
+    demos = [(ObjectModel.from_view(box_view(length=0.06, width=0.06, height=0.05, disc=True)),
+              top_down_tcp(0.0, 0.0, 0.04, 90))] * 3
+    prior = fit_prior(demos, "cup")
+    centred, off = (grasp_features(frame, m, top_down_tcp(x, 0.10, 0.04, 90)[None]) for x in (0.0, 0.02))
+    assert prior.accepts(centred, frame, m.complete)[0] and not prior.accepts(off, frame, m.complete)[0]
+    for box in (dict(length=0.06, width=0.06), dict(length=0.09, width=0.03)):  # cut-off boxes are not cups
+        cut = ObjectModel.from_view(box_view(height=0.05, center=(0.0, 0.10), camera_xy=(0.0, 0.0), camera_height=0.3, **box))
+        assert not cut.complete and not ObjectFrame.from_model(cut).circle
+
+
+@pytest.mark.parametrize("yaw", [0.0, 20.0, -35.0])
+def test_a_cross_frame_follows_its_arms_not_its_minimum_area_rectangle(yaw):
+    """A plus shape's minimum-area rectangle is turned 45 deg from its arms; the frame follows the
+    arms' faces, so a grasp across one arm has the yaw of a grasp across a cube's faces."""
+    import cv2
+
+    m = model_of(length=0.041, width=0.014, height=0.03, yaw_deg=yaw, cross=True)
+    frame = ObjectFrame.from_model(m)
+    turned = lambda deg: abs((deg + 45) % 90 - 45)  # noqa: E731  (distance to the nearest multiple of 90)
+    ang = np.degrees(np.arctan2(frame.major[1], frame.major[0]))
+    assert turned(ang - yaw) < 3 and frame.period_deg == 90.0
+    assert frame.extents == pytest.approx([0.041, 0.041], abs=0.003)
+    rect = cv2.minAreaRect(m.points[:, :2].astype(np.float32))[2]
+    assert turned(rect - yaw) > 30  # what the frame used to be
+    f = grasp_features(frame, m, top_down_tcp(0.0, 0.0, 0.02, yaw + 90)[None])
+    assert turned(float(f["yaw"][0])) < 3
+
+
 def _rotated_tcp(along: float, yaw_deg: float) -> np.ndarray:
     a = np.radians(yaw_deg)
     return top_down_tcp(along * np.cos(a), along * np.sin(a), 0.02, 90 + yaw_deg)
@@ -96,7 +175,7 @@ def test_prior_file_round_trip_and_bad_files(tmp_path):
     (tmp_path / "bad.json").write_text("{not json")
     with pytest.raises(ValueError, match="not a grasp prior"):
         GraspPrior.load(tmp_path / "bad.json")
-    with pytest.raises(ValueError, match="no demonstration"):
+    with pytest.raises(ValueError, match="no successful demonstration"):
         fit_prior([], "cube-task")
 
 

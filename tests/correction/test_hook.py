@@ -119,7 +119,7 @@ def test_an_object_the_camera_cannot_see_is_left_to_the_policy(state_env):
     hooked.reset(seed=3)
     with hidden(env, [int(env.unwrapped.target_segmentation_id[0])]):
         records, _, tcps = run(env, hooked, seed=3)
-    assert records == [] and hooked.records == []
+    assert records == [] and not hooked.records
     plain, grasp_step = _policy_trajectory(env, 3)
     np.testing.assert_allclose(tcps[grasp_step + 4][:3, 3], plain, atol=2e-3)
 
@@ -138,7 +138,9 @@ def test_vlm_timeout_over_budget_keeps_the_policy_grasp(state_env):
     env = state_env("StackBlocks-v1")
     with ChatServer() as server:
         server.script = [("sleep", 1.0)] * 20
-        vlm = OpenAIChatVLM(VLMConfig(base_url=server.url, model="m", api_key="", timeout_s=0.2, max_retries=0))
+        # Every call waits out its timeout (no breaker: this test is about the stage budget).
+        vlm = OpenAIChatVLM(VLMConfig(base_url=server.url, model="m", api_key="", timeout_s=0.2, max_retries=0,
+                                      failure_threshold=1000))
         hooked = GraspCorrect(env, CorrectionConfig(correction="proposal", stage_budget_s=1.0),
                               detector=GraspDetector(selector=VLMSelector(vlm)))
         _assert_kept(env, hooked, seed=2, reason="time budget")

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 from mani_skill.utils.structs.actor import Actor
@@ -131,7 +135,9 @@ def test_blocking_mode_gives_the_waiting_loops_outcome(state_env):
 def test_record_episode_inside_the_blocking_hook_records_what_was_executed(tmp_path):
     """``GraspCorrect(RecordEpisode(env), blocking=True)``: ManiSkill's recorder sees every env
     step with the action actually sent, the hook's included, so replaying the recorded actions
-    in a fresh env ends as the live run did."""
+    in a fresh env ends as the live run did, and so does ManiSkill's replay tool run as
+    documented (``python -m ms_graspcorrect.maniskill replay_trajectory``), whose replayed
+    trajectory has the recorded poses."""
     import h5py
     from mani_skill.utils.wrappers.record import RecordEpisode
 
@@ -161,3 +167,57 @@ def test_record_episode_inside_the_blocking_hook_records_what_was_executed(tmp_p
         _, _, _, _, rinfo = replay.step(a[None])
     assert bool(rinfo["success"][0]) == live
     replay.close()
+    done = subprocess.run([sys.executable, "-m", "ms_graspcorrect.maniskill", "replay_trajectory",
+                           "--traj-path", str(tmp_path / "traj.h5"), "--save-traj"],
+                          env=dict(os.environ, OMP_NUM_THREADS="1"), capture_output=True, text=True, timeout=180)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert f"Replayed 1 episodes, {int(live)}/1" in done.stdout, done.stdout[-2000:]
+    if live:  # saved only when it succeeded
+        # Poses only, to 0.1 mm: the hook's pre-frame render unpacks PhysX states at the grasp
+        # moment, which is not bit-transparent (even unpacking the state just packed changes the
+        # next steps), so resting contacts' velocities differ from the replay's by solver noise.
+        with h5py.File(tmp_path / "traj.h5") as f, h5py.File(tmp_path / "traj.state.pd_joint_pos.physx_cpu.h5") as g:
+            for name in ("actors", "articulations"):
+                for k in f["traj_0"]["env_states"][name]:
+                    x = f["traj_0"]["env_states"][name][k][:]
+                    n = 7 if name == "actors" else 13 + (x.shape[1] - 13) // 2  # root pose [and vel], qpos
+                    np.testing.assert_allclose(g["traj_0"]["env_states"][name][k][:, :n], x[:, :n], atol=1e-4, err_msg=k)
+
+
+def test_record_episode_around_the_hook_is_refused_and_the_helper_builds_the_working_order(state_env, tmp_path):
+    """``RecordEpisode(GraspCorrect(env))`` (directly or with wrappers between) would record the
+    policy's ignored actions: the hook's ``reset`` refuses it, naming the working order;
+    ``record_episode`` builds that order, which resets."""
+    import gymnasium as gym
+    from mani_skill.utils.wrappers.record import RecordEpisode
+
+    from ms_graspcorrect.maniskill import record_episode
+
+    env = state_env("StackCube-v1")
+    hooked = GraspCorrect(env, CorrectionConfig(compose_goal=False, blocking=True))
+    for outer in (RecordEpisode(hooked, str(tmp_path), save_trajectory=False, save_video=False),
+                  RecordEpisode(gym.Wrapper(hooked), str(tmp_path), save_trajectory=False, save_video=False)):
+        with pytest.raises(ValueError, match=r"inside the hook: GraspCorrect\(RecordEpisode\(env"):
+            outer.reset(seed=0)
+    working = record_episode(env, str(tmp_path), CorrectionConfig(compose_goal=False, blocking=True),
+                             save_trajectory=False, save_video=False)
+    assert isinstance(working, GraspCorrect) and isinstance(working.env, RecordEpisode)
+    working.reset(seed=0)
+
+
+def test_the_record_history_is_bounded(state_env):
+    """``records`` keeps the latest ``max_records`` corrections (a bounded deque), the default 100:
+    three episodes whose grasp the hook handles, with a cap of two, keep the last two."""
+    assert CorrectionConfig().max_records == 100
+    env = state_env("StackBlocks-v1")
+    hooked = GraspCorrect(env, CorrectionConfig(compose_goal=False, blocking=True, max_records=2))
+    outcomes = []
+    for seed in (0, 1, 4):  # seeds whose noisy grasp the hook corrects (one record each, whatever the verdict)
+        expert = ScriptedExpert(env, noise=GraspNoise())
+        hooked.reset(seed=seed)
+        expert.reset(seed)
+        for _ in range(expert.grasp_step + 2):  # the blocking step that triggers runs the whole re-grasp
+            _, _, _, _, info = hooked.step(expert.act())
+            outcomes += [r["outcome"] for r in info.get("graspcorrect", []) if r["outcome"] != "pending"]
+    assert len(outcomes) == 3, outcomes
+    assert hooked.records.maxlen == 2 and [r.episode for r in hooked.records] == [1, 2]

@@ -11,6 +11,7 @@ import torch
 from ms_graspcorrect.evaluation import correction as correction_eval
 from ms_graspcorrect.baselines.bc_policy import BCConfig, BCPolicy, collect_demos, train
 from ms_graspcorrect.baselines.policies import load_policy
+from ms_graspcorrect.run_identity import RunMismatch
 
 pytestmark = pytest.mark.filterwarnings("ignore:`torch.jit.script` is deprecated:DeprecationWarning")
 
@@ -72,6 +73,15 @@ def test_evaluation_writes_resumes_and_tabulates(tmp_path):
     again = correction_eval.evaluate(["PickCube-v1"], ["expert"], ["without", "oracle"], out, seed_sets=1, episodes=1,
                                      progress=False)
     assert len(again) == 2  # resumed: nothing rerun, nothing duplicated
+    # Another run's identity into the same folder is refused before any episode, naming the field.
+    lines = (out / "episodes.jsonl").read_text()
+    with pytest.raises(RunMismatch, match=r"control_mode: 'pd_joint_pos' -> 'pd_ee_delta_pose'"):
+        correction_eval.evaluate(["PickCube-v1"], ["expert"], ["without"], out, seed_sets=1, episodes=1,
+                                 control_mode="pd_ee_delta_pose", progress=False)
+    with pytest.raises(RunMismatch, match=r"oracle rows of another run \(hook.blocking: False -> True\)"):
+        correction_eval.evaluate(["PickCube-v1"], ["expert"], ["oracle"], out, seed_sets=1, episodes=1,
+                                 blocking=True, progress=False)
+    assert (out / "episodes.jsonl").read_text() == lines
     table = correction_eval.write_summary(again, out, ("without", "oracle"))
     assert "| expert | oracle |" in table and (out / "summary.csv").is_file()
     assert json.loads((out / "summary.json").read_text())

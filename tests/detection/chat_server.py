@@ -1,8 +1,9 @@
 """A real chat-completions HTTP server on 127.0.0.1 for the VLM client tests.
 
 Each request pops the next behaviour from a script: ``("ok", text)``, ``("status", code)``,
-``("garbage", body)``, ``("sleep", seconds)``, ``("empty", None)``, ``("parts", text)``. Requests
-are recorded. :class:`RawServer` answers with raw bytes that are not valid HTTP.
+``("garbage", body)``, ``("sleep", seconds)``, ``("empty", None)``, ``("parts", text)``,
+``("echo-auth", code)`` (that status, the request's Authorization header in the body, as a careless
+server might). Requests are recorded. :class:`RawServer` answers with raw bytes that are not valid HTTP.
 """
 
 from __future__ import annotations
@@ -34,6 +35,11 @@ class ChatServer:
                     self.send_response(int(arg))
                     self.end_headers()
                     self.wfile.write(b'{"error": "scripted"}')
+                    return
+                if kind == "echo-auth":
+                    self.send_response(int(arg))
+                    self.end_headers()
+                    self.wfile.write(json.dumps({"error": f"bad credentials {self.headers.get('Authorization')}"}).encode())
                     return
                 if kind == "garbage":
                     payload = str(arg).encode()

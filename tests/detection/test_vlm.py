@@ -94,7 +94,9 @@ def test_content_parts_with_null_text(server):
 
 def test_unreachable_server_gives_an_error_reply():
     reply = client("http://127.0.0.1:9/v1", timeout_s=0.5, max_retries=1).ask("q")
-    assert reply.text is None and reply.attempts == 2 and reply.error
+    # A refused connection is not transient: no retry.
+    assert reply.text is None and reply.attempts == 1 and reply.kind == "connection-refused"
+    assert reply.error.startswith("connection refused")
 
 
 def test_config_errors(monkeypatch):

@@ -1,0 +1,107 @@
+"""What an evaluation row depends on beyond its key (task, policy, condition, seed set, episode).
+
+Each row carries ``run``: a short hash of its job's identity, and ``<out>/runs/<hash>.json``
+holds the identity itself (written once, atomically, so shards sharing ``--out`` never race):
+
+- the package version and the envs' control mode;
+- the policy spec and, when it names a file (keyframe, BC, TorchScript), that file's digest;
+- for a hooked condition, the hook's whole config (blocking or not included), the digest of the
+  grasp prior it resolves for the task, the detection config of an ablation, the GCBC
+  checkpoint's digest and the VLM (model and URL; never the key) or none.
+
+A resume counts a job done only when a row with its key *and* its hash exists. When rows with its
+key exist under another identity, the run is refused before any episode, naming the fields that
+differ: rerun into another ``--out``, or delete those rows.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict
+from pathlib import Path
+
+from ms_graspcorrect.baselines.policies import policy_file
+from ms_graspcorrect.correction.grasp_prior import resolve_prior
+from ms_graspcorrect.run_identity import RunMismatch, file_digest, package_version
+
+
+def job_identity(task: str, policy: str, condition: str, control_mode: str, policy_dir: str | Path,
+                 checkpoint: str | None = None, blocking: bool = False, vlm: str | None = None) -> dict:
+    """The identity of a (task, policy, condition) job (see the module docstring)."""
+    from ms_graspcorrect.evaluation.correction import condition_config
+
+    ident: dict = dict(version=package_version(), control_mode=control_mode, policy=policy)
+    pfile = policy_file(policy, task, policy_dir)
+    if pfile is not None:
+        ident["policy_file"] = file_digest(pfile) if pfile.is_file() else f"missing: {pfile}"
+    spec = condition_config(condition, checkpoint, blocking=blocking)
+    if spec is not None:
+        cfg, detection = spec
+        hook = {k: v for k, v in asdict(cfg).items() if k not in ("log_dir", "rerun_path", "keep_images", "grasp_prior")}
+        prior = resolve_prior(cfg.grasp_prior, task)
+        hook["grasp_prior"] = None if prior is None else _digest(json.dumps(asdict(prior), sort_keys=True).encode())
+        if detection is not None:
+            hook["detection"] = asdict(detection)
+        if cfg.checkpoint:
+            hook["checkpoint"] = file_digest(cfg.checkpoint)
+        hook["vlm"] = vlm  # the selector's name (model @ URL), never its key
+        ident["hook"] = hook
+    return ident
+
+
+def identity_hash(ident: dict) -> str:
+    return _digest(json.dumps(ident, sort_keys=True, default=str).encode())
+
+
+def remember(out: Path, ident: dict) -> str:
+    """Store ``ident`` under ``out/runs/`` (once) and return its hash."""
+    h = identity_hash(ident)
+    path = out / "runs" / f"{h}.json"
+    if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".tmp{id(ident)}")
+        tmp.write_text(json.dumps(ident, indent=1, sort_keys=True, default=str))
+        tmp.replace(path)
+    return h
+
+
+def recalled(out: Path, h: str | None) -> dict | None:
+    path = out / "runs" / f"{h}.json"
+    return json.loads(path.read_text()) if h and path.is_file() else None
+
+
+def check_resume(out: Path, rows_by_key: dict[tuple, set], wanted: dict[tuple, str], idents: dict[str, dict]) -> None:
+    """Refuse (``RunMismatch``) when a wanted job's key has rows only under other identities.
+
+    ``rows_by_key``: key -> the ``run`` hashes of its rows on disk (``None`` for rows written
+    before run identities); ``wanted``: key -> the hash this run would write; ``idents``: hash ->
+    identity."""
+    for key, h in wanted.items():
+        have = rows_by_key.get(key)
+        if not have or h in have:
+            continue
+        old_h = next(iter(sorted(have, key=str)))
+        old = recalled(out, old_h)
+        if old is None:
+            fields = "unknown: the rows were written before runs recorded their identity"
+        else:
+            fields = "; ".join(f"{k}: {v_old!r} -> {v_new!r}" for k, v_old, v_new in _differences(old, idents[h]))
+        task, policy, condition = key[:3]
+        raise RunMismatch(f"{out / 'episodes.jsonl'} already holds {task} / {policy} / {condition} rows of another run "
+                          f"({fields}). Use another --out, or delete those rows to rerun them.")
+
+
+def _differences(old: dict, new: dict, prefix: str = "") -> list[tuple]:
+    out = []
+    for k in sorted(set(old) | set(new)):
+        a, b = old.get(k), new.get(k)
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += _differences(a, b, f"{prefix}{k}.")
+        elif a != b:
+            out.append((prefix + k, a, b))
+    return out
+
+
+def _digest(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()[:16]
