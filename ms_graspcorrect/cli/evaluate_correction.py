@@ -52,6 +52,9 @@ class Args:
     blocking: bool = False
     """Run each correction inside the step that triggered it (the policy is stepped every call); by
     default the loop waits while the hook corrects."""
+    fresh_scene: bool = False
+    """Rebuild the scene at every reset (ManiSkill's reconfigure), so that no PhysX state carries
+    over between episodes and the same seed gives the same episode whatever ran before it."""
     vlm_base_url: str | None = None
     """An OpenAI-compatible chat endpoint for the detection stage (e.g. http://localhost:11434/v1);
     default: the offline selector (no network)."""
@@ -81,7 +84,7 @@ def run(argv: list[str] | None = None) -> str:
         rows = correction_eval.evaluate(args.tasks, args.policies, args.conditions, args.out, args.seed_sets,
                                         args.episodes, args.shard, args.num_shards, args.policy_dir, args.checkpoint,
                                         args.control_mode, args.first_seed_set, progress=not args.quiet,
-                                        blocking=args.blocking, selector=selector)
+                                        blocking=args.blocking, selector=selector, fresh_scene=args.fresh_scene)
         for task in args.tasks:
             for pol in args.policies:
                 for cond in args.conditions:

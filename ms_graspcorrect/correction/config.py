@@ -60,6 +60,8 @@ class CorrectionConfig:
             is then rendered with the arm where it was and the objects where they are at t(g).
         compose_goal: compose the goal image even when the route does not need it (for the record;
             in the ``minimal`` correction, for the chosen grasp's contacts).
+        keep_from_grasp_frame: first run the gate on o_t(g), before any state is restored; a grasp
+            it keeps is kept without touching the simulator (experimental, off by default).
         keep_images: keep each record's stage images in ``records`` after they were written (by
             default they are dropped once logged, so that a long run's memory stays flat).
         max_records: how many of the latest records the hook keeps in ``records`` (a bounded
@@ -93,6 +95,7 @@ class CorrectionConfig:
     snapshot: str = "physx"
     compose_goal: bool = True
     keep_images: bool = False
+    keep_from_grasp_frame: bool = False
     max_records: int | None = 100
     max_corrections: int = 1
     log_dir: str | None = None

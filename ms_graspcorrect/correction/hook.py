@@ -249,6 +249,8 @@ class GraspCorrect(gym.Wrapper):
         c, u = self.config, self.env.unwrapped
         t0 = time.perf_counter()
         target_id, rec.target, rec.description = grasp_target(u, b, between)
+        if c.keep_from_grasp_frame and self._kept_at_grasp_frame(b, rec, frame, target_id, t0):
+            return None
         # Frames: o_t(g) is the trigger's; o_t(g)-W from the oldest snapshot in the ring, then the
         # state is put back.
         now = self._states[-1]
@@ -328,6 +330,27 @@ class GraspCorrect(gym.Wrapper):
                             c.back_off, c.descend_steps, c.settle_steps, c.close_steps)
         self._stage(rec, "plan", t0)
         return plan
+
+    def _kept_at_grasp_frame(self, b: int, rec: CorrectionRecord, frame, target_id: int, t0: float) -> bool:
+        """The gate on o_t(g) alone, before any state is restored (``keep_from_grasp_frame``):
+        a grasp it keeps is kept without touching the simulator (unpacking a packed state is not
+        exact: PhysX's contact caches are not in it)."""
+        u = self.env.unwrapped
+        mask = frame.segmentation[0] == target_id
+        if int(mask.sum()) < self.config.min_pixels:
+            return False
+        tcp = u.agent.tcp.pose.to_transformation_matrix()[b].cpu().numpy().astype(np.float64)
+        model = ObjectModel.before_grasp(ObjectView.from_frame(frame, mask), frame.segmentation[0],
+                                         robot_segmentation_ids(self.env), tcp)
+        half_span = float(u.agent.robot.get_qpos()[b, -2:].mean())
+        choice = choose_grasp(model, tcp, half_span, self.prior, proposals=[])
+        if not choice.keep or choice.reason != "policy-grasp-stable":
+            return False
+        rec.policy_tcp = tcp.round(5).tolist()
+        rec.policy_grasp, rec.reason = choice.policy, "policy-grasp-stable (at the grasp frame)"
+        rec.images.update(grasp=frame.rgb[0])
+        self._stage(rec, "choice", t0)
+        return True
 
     def _proposal(self, b: int, rec: CorrectionRecord, st: dict) -> np.ndarray | None:
         """The route's grasp: detection on o_t(g)-W, the goal image, the route's pose (or ``None``

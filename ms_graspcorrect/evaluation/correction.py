@@ -60,7 +60,8 @@ def condition_config(condition: str, checkpoint: str | None = None, log_dir: str
     cfg = CorrectionConfig(compose_goal=False, log_dir=log_dir, blocking=blocking)
     variants = {"with": {}, "with-no-prior": dict(grasp_prior=None), "with-proposal": dict(correction="proposal"),
                 "with-minimal": dict(correction="minimal"), "oracle": dict(route="oracle"),
-                "with-policy-depth": dict(grasp_depth="policy")}
+                "with-policy-depth": dict(grasp_depth="policy"),
+                "with-grasp-frame-gate": dict(keep_from_grasp_frame=True)}
     if condition in variants:
         return replace(cfg, **variants[condition]), None
     if condition == "with-gcbc":
@@ -90,11 +91,13 @@ def hook_for(env, condition: str, checkpoint: str | None = None, log_dir: str | 
 
 
 def run_episode(env, hook: GraspCorrect | None, policy, seed: int, max_steps: int = MAX_STEPS,
-                frames: list | None = None) -> dict:
+                frames: list | None = None, fresh_scene: bool = False) -> dict:
     """One episode: ``max_steps`` steps, or fewer if the policy says it is ``done``. Returns its row
-    (success at the last step, and the correction if any)."""
+    (success at the last step, and the correction if any). ``fresh_scene``: rebuild the scene at
+    the reset (ManiSkill's ``reconfigure``), so that no PhysX state carries over from the episodes
+    before it."""
     e = hook if hook is not None else env
-    obs, _ = e.reset(seed=seed)
+    obs, _ = e.reset(seed=seed, options=dict(reconfigure=True) if fresh_scene else None)
     policy.reset(seed)
     records, info, a = [], {}, None
     blocking = hook is not None and hook.config.blocking
@@ -133,9 +136,10 @@ def jobs(tasks, policies, conditions, seed_sets, episodes, first_seed_set: int =
 def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episodes: int = 10,
              shard: int = 0, num_shards: int = 1, policy_dir: str = "results/policies", checkpoint: str | None = None,
              control_mode: str = "pd_joint_pos", first_seed_set: int = 0, progress: bool = True,
-             blocking: bool = False, selector=None) -> list[dict]:
+             blocking: bool = False, selector=None, fresh_scene: bool = False) -> list[dict]:
     """Run the jobs not yet on disk (see the module docstring) and return this run's rows;
-    ``selector``: a VLM selector for every hook's detector (default: offline)."""
+    ``selector``: a VLM selector for every hook's detector (default: offline); ``fresh_scene``:
+    rebuild the scene at every reset (see :func:`run_episode`)."""
     from ms_graspcorrect.baselines.policies import check_policy_spec, load_policy
     from ms_graspcorrect.evaluation.identity import check_resume, job_identity, remember
 
@@ -152,6 +156,9 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
     vlm = None if selector is None else selector.name
     idents = {(t, p, c): job_identity(t, p, c, control_mode, policy_dir, checkpoint, blocking, vlm)
               for t in tasks for p in policies for c in conditions}
+    if fresh_scene:
+        for ident in idents.values():
+            ident["fresh_scene"] = True
     hashes = {job: remember(out, ident) for job, ident in idents.items()}
     on_disk: dict[tuple, set] = defaultdict(set)
     for r in read_results(path):
@@ -171,7 +178,7 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
                 hooks[cond] = hook_for(env, cond, checkpoint, blocking=blocking, selector=selector)
             if pol not in pols:
                 pols[pol] = load_policy(pol, env, task, policy_dir)
-            row = run_episode(env, hooks[cond], pols[pol], seed=1000 * s + i)
+            row = run_episode(env, hooks[cond], pols[pol], seed=1000 * s + i, fresh_scene=fresh_scene)
             append_row(f, dict(task=task, policy=pol, condition=cond, seed_set=s, episode=i, mode=mode,
                                run=hashes[(task, pol, cond)], **row))
     # Rows of other runs sharing the file (more episodes, other tasks, another identity) stay out;
