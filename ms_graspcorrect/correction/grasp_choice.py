@@ -167,6 +167,20 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
                        chosen=dict(summ, source=name, cost=round(cost_, 2)), candidates=n_cands)
 
 
+def gate_on_frame(frame, target_id: int, robot_ids: np.ndarray, tcp: np.ndarray, half_span: float,
+                  prior: GraspPrior | None, min_pixels: int = 12) -> GraspChoice | None:
+    """The gate alone on one camera frame (e.g. o_t(g), with the open fingers around the object):
+    the :class:`GraspChoice` when it keeps the policy's grasp as stable, else ``None``."""
+    from ms_graspcorrect.detection.geometry import ObjectView
+
+    mask = frame.segmentation[0] == target_id
+    if int(mask.sum()) < min_pixels:
+        return None
+    model = ObjectModel.before_grasp(ObjectView.from_frame(frame, mask), frame.segmentation[0], robot_ids, tcp)
+    choice = choose_grasp(model, tcp, half_span, prior, proposals=[])
+    return choice if choice.keep and choice.reason == "policy-grasp-stable" else None
+
+
 def _shifted(poses: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     """Each pose shifted on the grid ``offsets`` x ``offsets`` in its own x-y plane."""
     dx, dy = np.meshgrid(offsets, offsets, indexing="ij")

@@ -11,10 +11,10 @@ policy commands open jaws to close around a movable object seen between them by 
    o_t(g)-W (:class:`~.stability.ObjectModel`);
 3. **keep or correct** (:mod:`.grasp_choice`): the policy's grasp is scored by the stability model
    (:mod:`.stability`) and the task's grasp prior (:mod:`.grasp_prior`); a stable grasp the prior
-   accepts is kept. Otherwise the nearest stable grasp is chosen; the detection stage
-   (:class:`~ms_graspcorrect.detection.GraspDetector`) and the action route (``geometric`` from
-   its 3D contacts, ``gcbc`` from the goal image) propose one more, scored the same way
-   (``oracle``: the task's reference grasp, for evaluation, unscored);
+   accepts is kept. Otherwise the detection stage (:class:`~ms_graspcorrect.detection.GraspDetector`)
+   and the action route (``geometric`` from its 3D contacts, ``gcbc`` from the goal image) propose
+   a grasp, taken when stable and well inside the prior (``correction="gated"``), else the nearest
+   stable grasp is (``oracle``: the task's reference grasp, for evaluation, unscored);
 4. **goal image** (:class:`~ms_graspcorrect.goal.GoalComposer`) from both frames and the chosen
    contacts, when asked for;
 5. **execution** (:mod:`.execution`): open, back off, re-approach, close, as joint targets from
@@ -48,7 +48,7 @@ from ms_graspcorrect.kinematics import PandaIK, matrix_to_quat
 from .config import CorrectionConfig
 from .control import check_control_mode, control_action
 from .execution import plan_regrasp, turn_deg
-from .grasp_choice import choose_grasp
+from .grasp_choice import choose_grasp, gate_on_frame
 from .grasp_prior import resolve_prior
 from .records import CorrectionRecord, RecordWriter
 from .routes import ActionRoute, CorrectionContext, make_route
@@ -336,18 +336,13 @@ class GraspCorrect(gym.Wrapper):
         a grasp it keeps is kept without touching the simulator (unpacking a packed state is not
         exact: PhysX's contact caches are not in it)."""
         u = self.env.unwrapped
-        mask = frame.segmentation[0] == target_id
-        if int(mask.sum()) < self.config.min_pixels:
-            return False
         tcp = u.agent.tcp.pose.to_transformation_matrix()[b].cpu().numpy().astype(np.float64)
-        model = ObjectModel.before_grasp(ObjectView.from_frame(frame, mask), frame.segmentation[0],
-                                         robot_segmentation_ids(self.env), tcp)
-        half_span = float(u.agent.robot.get_qpos()[b, -2:].mean())
-        choice = choose_grasp(model, tcp, half_span, self.prior, proposals=[])
-        if not choice.keep or choice.reason != "policy-grasp-stable":
+        choice = gate_on_frame(frame, target_id, robot_segmentation_ids(self.env), tcp,
+                               float(u.agent.robot.get_qpos()[b, -2:].mean()), self.prior, self.config.min_pixels)
+        if choice is None:
             return False
-        rec.policy_tcp = tcp.round(5).tolist()
-        rec.policy_grasp, rec.reason = choice.policy, "policy-grasp-stable (at the grasp frame)"
+        rec.policy_tcp, rec.policy_grasp = tcp.round(5).tolist(), choice.policy
+        rec.reason = "policy-grasp-stable (at the grasp frame)"
         rec.images.update(grasp=frame.rgb[0])
         self._stage(rec, "choice", t0)
         return True
