@@ -30,7 +30,7 @@ class Args:
     keyframe:<folder>, bc, bc:<path>, <file>.pt (TorchScript), module:factory."""
     conditions: tuple[str, ...] = correction_eval.CONDITIONS
     """without, with, oracle, with-gcbc, with-policy-depth, with-no-prior, with-proposal, with-minimal,
-    with-<detection ablation>."""
+    with-grasp-frame-gate, with-<detection ablation>."""
     seed_sets: int = 3
     """Placement seed sets (the paper's 3 seeds); episode i of set s uses seed 1000 s + i."""
     episodes: int = 10

@@ -13,6 +13,8 @@ Conditions:
 - ``with-policy-depth``: ``with``, the grasp depth kept from the policy instead of the contacts;
 - ``with-no-prior``: ``with`` without the task's grasp prior (the stability model alone);
 - ``with-proposal``: the first round's hook, which always re-grasps where the detector proposes;
+- ``with-grasp-frame-gate``: ``with``, the gate first run on o_t(g), where a grasp it keeps is kept
+  with no simulator state restored (``CorrectionConfig(keep_from_grasp_frame=True)``);
 - ``with-minimal``: ``with``, but a grasp the gate rejects always goes to the nearest stable grasp,
   never to the detector's (``CorrectionConfig(correction="minimal")``, the second round's default).
 
@@ -74,7 +76,7 @@ def condition_config(condition: str, checkpoint: str | None = None, log_dir: str
     if condition.startswith("with-") and name in ABLATIONS:
         return cfg, ABLATIONS[name]
     raise ValueError(f"unknown condition {condition!r}: use without, with, oracle, with-gcbc, with-policy-depth, "
-                     f"with-no-prior, with-proposal, with-minimal or with-<{'|'.join(ABLATIONS)}>")
+                     f"with-no-prior, with-proposal, with-minimal, with-grasp-frame-gate or with-<{'|'.join(ABLATIONS)}>")
 
 
 def hook_for(env, condition: str, checkpoint: str | None = None, log_dir: str | None = None,
