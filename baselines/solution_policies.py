@@ -97,6 +97,7 @@ from mani_skill.examples.motionplanning.base_motionplanner.utils import (
 OPEN = 1.0
 CLOSED = -1.0
 FINGER_LENGTH = 0.025
+DOWN = np.array([0, 0, -1])  # the solutions approach every grasp straight down
 MOVE_GROUP = "panda_hand_tcp"
 
 #: Per-task grasp noise: (position sigma in metres along world x and along world y, yaw sigma
@@ -430,15 +431,16 @@ class SolutionPolicy:
     def _target_closing(self) -> np.ndarray:
         return self.base.agent.tcp.pose.to_transformation_matrix()[0, :3, 1].cpu().numpy()
 
+    def _top_down_grasp(self, obb, center=None, target_closing=None) -> sapien.Pose:
+        """The solutions' grasp on an oriented box: approached straight down, closing along the box
+        axis nearest the TCP's present closing axis, at the box's grasp centre (or ``center``)."""
+        closing = self._target_closing() if target_closing is None else target_closing
+        info = compute_grasp_info_by_obb(obb, approaching=DOWN, target_closing=closing, depth=FINGER_LENGTH)
+        return self.base.agent.build_grasp_pose(DOWN, info["closing"], info["center"] if center is None else center)
+
     # ------------------------------------------------------------------ StackCube
     def _grasp_StackCube(self) -> sapien.Pose:
-        env = self.base
-        obb = get_actor_obb(env.cubeA)
-        approaching = np.array([0, 0, -1])
-        info = compute_grasp_info_by_obb(
-            obb, approaching=approaching, target_closing=self._target_closing(), depth=FINGER_LENGTH
-        )
-        grasp_pose = env.agent.build_grasp_pose(approaching, info["closing"], info["center"])
+        grasp_pose = self._top_down_grasp(get_actor_obb(self.base.cubeA))
         # the solution's search for a reachable grasp about the tool axis: 0, -0, +90, -90 deg
         angles = np.repeat(np.arange(0, np.pi * 2 / 3, np.pi / 2), 2)
         angles[1::2] *= -1
@@ -475,13 +477,8 @@ class SolutionPolicy:
     # ------------------------------------------------------------------ PickCube
     def _grasp_PickCube(self) -> sapien.Pose:
         env = self.base
-        obb = get_actor_obb(env.cube)
-        approaching = np.array([0, 0, -1])
-        info = compute_grasp_info_by_obb(
-            obb, approaching=approaching, target_closing=self._target_closing(), depth=FINGER_LENGTH
-        )
         # the solution grasps at the cube's centre (not the obb's surface point)
-        return env.agent.build_grasp_pose(approaching, info["closing"], _sp(env.cube.pose).p)
+        return self._top_down_grasp(get_actor_obb(env.cube), center=_sp(env.cube.pose).p)
 
     def _phases_PickCube(self) -> list[_Phase]:
         env = self.base
@@ -496,12 +493,7 @@ class SolutionPolicy:
     # ------------------------------------------------------------------ PegInsertionSide
     def _grasp_PegInsertionSide(self) -> sapien.Pose:
         env = self.base
-        obb = get_actor_obb(env.peg)
-        approaching = np.array([0, 0, -1])
-        info = compute_grasp_info_by_obb(
-            obb, approaching=approaching, target_closing=self._target_closing(), depth=FINGER_LENGTH
-        )
-        grasp_pose = env.agent.build_grasp_pose(approaching, info["closing"], info["center"])
+        grasp_pose = self._top_down_grasp(get_actor_obb(env.peg))
         half_length = env.peg_half_sizes[0, 0].item()
         return grasp_pose * sapien.Pose([-max(0.05, half_length / 2 + 0.01), 0, 0])
 
@@ -548,12 +540,8 @@ class SolutionPolicy:
             extents=np.array(env._base_size) * 2,
             transform=_sp(env.charger_base_pose).to_transformation_matrix(),
         )
-        approaching = np.array([0, 0, -1])
         target_closing = _sp(env.agent.tcp.pose).to_transformation_matrix()[:3, 1]
-        info = compute_grasp_info_by_obb(
-            obb, approaching=approaching, target_closing=target_closing, depth=FINGER_LENGTH
-        )
-        grasp_pose = env.agent.build_grasp_pose(approaching, info["closing"], info["center"])
+        grasp_pose = self._top_down_grasp(obb, target_closing=target_closing)
         return grasp_pose * sapien.Pose(q=euler2quat(0, np.deg2rad(15), 0))
 
     def _phases_PlugCharger(self) -> list[_Phase]:

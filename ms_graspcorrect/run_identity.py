@@ -47,6 +47,27 @@ def file_digest(path: Path | str) -> str:
     return h.hexdigest()[:16]
 
 
+ABSENT = "<absent>"
+
+
+def bytes_digest(data: bytes) -> str:
+    """The same digest of bytes in memory."""
+    return hashlib.sha256(data).hexdigest()[:16]
+
+
+def differences(old: dict, new: dict) -> list[tuple[str, object, object]]:
+    """``(name, old, new)`` of each field that differs, nested fields dotted, both sides as JSON
+    reads them back (a tuple and the list it is stored as are equal); a missing field is
+    ``"<absent>"``."""
+    was, now = _flat(_as_json(old)), _flat(_as_json(new))
+    return [(k, was.get(k, ABSENT), now.get(k, ABSENT)) for k in sorted(set(was) | set(now))
+            if was.get(k, ABSENT) != now.get(k, ABSENT)]
+
+
+def _as_json(d: dict) -> dict:
+    return json.loads(json.dumps(d, default=str))
+
+
 def _flat(d: dict, prefix: str = "") -> dict:
     out = {}
     for k, v in d.items():
@@ -57,7 +78,7 @@ def _flat(d: dict, prefix: str = "") -> dict:
     return out
 
 
-def _write_new(path: Path, record: dict, replace: bool) -> bool:
+def write_new(path: Path, record: dict, replace: bool = False) -> bool:
     """Write ``record`` to ``path`` atomically; unless ``replace``, only if ``path`` does not exist
     yet (returns False when another process made it first)."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
@@ -94,7 +115,7 @@ def write_or_check(folder: Path | str, identity: dict, name: str = "run.json",
     path = folder / name
     identity = json.loads(json.dumps(identity))  # tuples -> lists, as they will read back
     record = dict(identity=identity, package_version=package_version(), created=time.strftime("%Y-%m-%dT%H:%M:%S"))
-    if not path.exists() and _write_new(path, record, replace=False):
+    if not path.exists() and write_new(path, record, replace=False):
         return record
     try:
         old = json.loads(path.read_text())
@@ -102,17 +123,15 @@ def write_or_check(folder: Path | str, identity: dict, name: str = "run.json",
     except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError) as e:
         raise RunMismatch(f"{path} is not a readable run identity ({type(e).__name__}); use another --out "
                           f"folder, or delete {folder} to start over") from None
-    was, now = _flat(old_identity), _flat(identity)
-    new_fields = [k for k in now if k not in was]
-    diff = [k for k in sorted(set(was) | set(now)) if was.get(k, "<absent>") != now.get(k, "<absent>")
-            and not (allow_new_fields and k in new_fields)]
-    if diff:
-        fields = [(k, was.get(k, "<absent>"), now.get(k, "<absent>")) for k in diff]
+    was = _flat(old_identity)
+    new_fields = [k for k in _flat(identity) if k not in was]
+    fields = [f for f in differences(old_identity, identity) if not (allow_new_fields and f[0] in new_fields)]
+    if fields:
         raise RunMismatch(f"{folder} holds a run with other settings ({describe(fields)}); use another --out "
                           f"folder, or delete {folder} to start over", fields)
     if new_fields:
         old["identity"] = _merge(old_identity, identity)
-        _write_new(path, old, replace=True)
+        write_new(path, old, replace=True)
     return old
 
 

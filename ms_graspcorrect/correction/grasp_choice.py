@@ -127,7 +127,7 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
     coarse = np.arange(-c.reach, c.reach + 1e-9, c.coarse_step)
     turned = rotate_about_approach(base, yaws)
     cands = _shifted(turned, coarse)
-    if prior is not None and (model.complete or frame.measured):  # also where the prior says, however far
+    if prior is not None and (model.complete or frame.circle):  # also where the prior says, however far
         cands = np.concatenate([cands, _shifted(_at_prior(turned, frame, model, prior), np.array([-c.coarse_step, 0.0, c.coarse_step]))])
     av, _, okv = _verdict(model, frame, prior, cands, half_span, sc, c.margin, c.prior_margin)
     cost = _cost(policy_tcp, cands, c)

@@ -67,13 +67,9 @@ class ObjectFrame:
     period_deg: float | None  # yaw symmetry: None (round), 90 (square), 180 (elongated)
     polarity: bool
     #: The centre and size come from a circle fitted to a round object's visible rim, so they hold
-    #: on a view that does not show the whole object (a finger over a cup's edge).
+    #: (and offsets from the centre can be measured) on a view that does not show the whole object
+    #: (a finger over a cup's edge).
     circle: bool = False
-
-    @property
-    def measured(self) -> bool:
-        """Whether offsets from the centre can be measured in this frame (see ``whole``)."""
-        return self.circle
 
     @classmethod
     def from_model(cls, model: ObjectModel, brightness_gap: float = 8.0) -> ObjectFrame:
@@ -252,7 +248,7 @@ class GraspPrior:
         hand) and the frame was not fitted to a round object's visible rim, the offsets are
         measured on a part of the object only and are not checked: only the yaw is."""
         ok = np.ones(len(features["yaw"]), bool)
-        if complete or frame.measured:
+        if complete or frame.circle:
             across = features["across"] if (self.signed and frame.polarity) else np.abs(features["across"])
             mean = self.across[0] if (frame.polarity or not self.signed) else abs(self.across[0])
             ok &= np.abs(across - mean) <= scale * self.across[1]
@@ -326,7 +322,7 @@ def fit_prior(samples: list[tuple[ObjectModel, np.ndarray]], task: str, source: 
     for model, tcp in samples:
         frame = ObjectFrame.from_model(model)
         frames.append(frame)
-        complete.append(model.complete or frame.measured)
+        complete.append(model.complete or frame.circle)
         feats.append({k: float(v[0]) for k, v in grasp_features(frame, model, tcp[None]).items()})
     # The offsets only from views that saw the whole object (a cut-off view's centre is not the
     # object's); signed when most of those saw which end is which (then only from those).

@@ -16,14 +16,13 @@ differ: rerun into another ``--out``, or delete those rows.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import asdict
 from pathlib import Path
 
 from ms_graspcorrect.baselines.policies import policy_file
 from ms_graspcorrect.correction.grasp_prior import resolve_prior
-from ms_graspcorrect.run_identity import RunMismatch, file_digest, package_version
+from ms_graspcorrect.run_identity import RunMismatch, bytes_digest, differences, file_digest, package_version, write_new
 
 
 def job_identity(task: str, policy: str, condition: str, control_mode: str, policy_dir: str | Path,
@@ -40,7 +39,7 @@ def job_identity(task: str, policy: str, condition: str, control_mode: str, poli
         cfg, detection = spec
         hook = {k: v for k, v in asdict(cfg).items() if k not in ("log_dir", "rerun_path", "keep_images", "grasp_prior")}
         prior = resolve_prior(cfg.grasp_prior, task)
-        hook["grasp_prior"] = None if prior is None else _digest(json.dumps(asdict(prior), sort_keys=True).encode())
+        hook["grasp_prior"] = None if prior is None else bytes_digest(json.dumps(asdict(prior), sort_keys=True).encode())
         if detection is not None:
             hook["detection"] = asdict(detection)
         if cfg.checkpoint:
@@ -51,7 +50,7 @@ def job_identity(task: str, policy: str, condition: str, control_mode: str, poli
 
 
 def identity_hash(ident: dict) -> str:
-    return _digest(json.dumps(ident, sort_keys=True, default=str).encode())
+    return bytes_digest(json.dumps(ident, sort_keys=True, default=str).encode())
 
 
 def remember(out: Path, ident: dict) -> str:
@@ -60,9 +59,7 @@ def remember(out: Path, ident: dict) -> str:
     path = out / "runs" / f"{h}.json"
     if not path.exists():
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(f".tmp{id(ident)}")
-        tmp.write_text(json.dumps(ident, indent=1, sort_keys=True, default=str))
-        tmp.replace(path)
+        write_new(path, json.loads(json.dumps(ident, default=str)))  # once: a shard racing us writes the same
     return h
 
 
@@ -86,22 +83,7 @@ def check_resume(out: Path, rows_by_key: dict[tuple, set], wanted: dict[tuple, s
         if old is None:
             fields = "unknown: the rows were written before runs recorded their identity"
         else:
-            fields = "; ".join(f"{k}: {v_old!r} -> {v_new!r}" for k, v_old, v_new in _differences(old, idents[h]))
+            fields = "; ".join(f"{k}: {v_old!r} -> {v_new!r}" for k, v_old, v_new in differences(old, idents[h]))
         task, policy, condition = key[:3]
         raise RunMismatch(f"{out / 'episodes.jsonl'} already holds {task} / {policy} / {condition} rows of another run "
                           f"({fields}). Use another --out, or delete those rows to rerun them.")
-
-
-def _differences(old: dict, new: dict, prefix: str = "") -> list[tuple]:
-    out = []
-    for k in sorted(set(old) | set(new)):
-        a, b = old.get(k), new.get(k)
-        if isinstance(a, dict) and isinstance(b, dict):
-            out += _differences(a, b, f"{prefix}{k}.")
-        elif a != b:
-            out.append((prefix + k, a, b))
-    return out
-
-
-def _digest(data: bytes) -> str:
-    return hashlib.sha256(data).hexdigest()[:16]
