@@ -51,6 +51,13 @@ class CorrectionConfig:
         stage_budget_s: a correction whose stages took longer (local compute and VLM time
             together) is abandoned.
         back_off: how far (m) the open hand rises along the approach axis before re-approaching.
+        release_steps: control steps the hand holds there, open, before it moves on: where the
+            policy's fingers pressed on the object (a finger on a mug's rim tilts it 9-13 deg), the
+            object rocks back before the re-grasp.
+        look_again: once backed off, render the hand camera again and carry the corrected grasp
+            along with the object if it moved since o_t(g)-W (the policy's own approach pushes
+            some objects 7-80 mm before its jaws close), by more than ``look_again_shift`` (m) or
+            ``look_again_turn_deg``; only when both views show the whole object (or its rim).
         descend_steps, settle_steps, close_steps: control steps of the final descent, of holding
             still before closing, and of closing.
         snapshot: what the ring keeps each step for the pre-grasp frame. ``physx`` (default): the
@@ -89,6 +96,10 @@ class CorrectionConfig:
     min_turn_deg: float = 5.0
     stage_budget_s: float = 60.0
     back_off: float = 0.05
+    release_steps: int = 5
+    look_again: bool = True
+    look_again_shift: float = 0.002
+    look_again_turn_deg: float = 3.0
     descend_steps: int = 10
     settle_steps: int = 3
     close_steps: int = 8

@@ -1,4 +1,4 @@
-"""Executing a corrected grasp: open, back off, re-approach, descend, settle, close.
+"""Executing a corrected grasp: open, back off, look again, re-approach, descend, settle, close.
 
 The path is planned as joint targets with batched pytorch-kinematics IK (:mod:`ms_graspcorrect.motion`)
 for the whole batch at once (envs other than ``b`` hold their present pose) and later sent, one a
@@ -15,10 +15,14 @@ from ms_graspcorrect.motion import plan_joint_path
 
 
 def plan_regrasp(env, ik, b: int, tcp: np.ndarray, corrected: np.ndarray, opening: float, close_cmd: float,
-                 back_off: float, descend_steps: int, settle_steps: int, close_steps: int) -> torch.Tensor:
-    """(T, 8) joint targets for env ``b``: from ``tcp`` back off along the approach, move above
-    ``corrected``, descend, settle, close with ``close_cmd``. Raises ``ValueError`` when the IK
-    fails for both wrist turns of the corrected grasp."""
+                 back_off: float, descend_steps: int, settle_steps: int, close_steps: int,
+                 release_steps: int = 0, retreat: bool = True) -> tuple[torch.Tensor, int]:
+    """(T, 8) joint targets for env ``b``, and the step at which the hand has backed off: from
+    ``tcp`` back off along the approach and hold there ``release_steps`` (an object the policy's
+    fingers pressed on rocks back first), move above ``corrected``, descend, settle, close with
+    ``close_cmd``. With ``retreat=False`` the path starts above ``corrected`` (the hand has
+    backed off already) and the step returned is 0. Raises ``ValueError`` when the IK fails for
+    both wrist turns of the corrected grasp."""
     from mani_skill.utils.structs.pose import Pose
 
     u = env.unwrapped
@@ -36,16 +40,63 @@ def plan_regrasp(env, ik, b: int, tcp: np.ndarray, corrected: np.ndarray, openin
         return Pose.create_from_pq(p=torch.as_tensor(ms[:, :3, 3], dtype=torch.float32), q=q.float())
 
     def segments(m: np.ndarray) -> list:
-        return [(batch(lifted(tcp)), None, opening), (batch(lifted(m)), None, opening),
-                (batch(m), descend_steps, opening), (batch(m), settle_steps, opening), (batch(m), close_steps, close_cmd)]
+        away = [(batch(lifted(tcp)), None, opening)] if retreat else []
+        if retreat and release_steps > 0:
+            away.append((batch(lifted(tcp)), release_steps, opening))
+        return away + [(batch(lifted(m)), None, opening), (batch(m), descend_steps, opening),
+                       (batch(m), settle_steps, opening), (batch(m), close_steps, close_cmd)]
 
+    n_away = (1 + (release_steps > 0)) if retreat else 0
     path = plan_joint_path(u.agent, ik, segments(corrected))
     if bool(path.ik_failed[b]):
         # The other wrist turn of the same grasp (pi about the approach axis).
         path = plan_joint_path(u.agent, ik, segments(corrected @ np.diag([-1.0, -1.0, 1.0, 1.0])))
         if bool(path.ik_failed[b]):
             raise ValueError("the corrected grasp is unreachable (IK failed for both wrist turns)")
-    return path.targets[:, b].cpu()
+    return path.targets[:, b].cpu(), (int(path.segment_ends[n_away - 1]) if n_away else 0)
+
+
+def object_motion(before, after) -> tuple[np.ndarray, float]:
+    """The object's move in the horizontal plane between two of its frames
+    (:class:`~.grasp_prior.ObjectFrame`): (translation of its centre (2,), turn in deg about the
+    vertical, the smallest its symmetry allows; 0 for a round object)."""
+    shift = np.asarray(after.center, dtype=np.float64) - np.asarray(before.center, dtype=np.float64)
+    if before.period_deg is None or after.period_deg is None:
+        return shift, 0.0
+    period = 360.0 if (before.polarity and after.polarity) else min(before.period_deg, after.period_deg)
+    turn = np.degrees(np.arctan2(after.major[1], after.major[0]) - np.arctan2(before.major[1], before.major[0]))
+    return shift, float(np.mod(turn + period / 2, period) - period / 2)
+
+
+def moved_with(pose: np.ndarray, before_center: np.ndarray, shift: np.ndarray, turn_deg_: float) -> np.ndarray:
+    """``pose`` (4, 4) carried along with an object that turned by ``turn_deg_`` about the vertical
+    through ``before_center`` and then shifted by ``shift`` (xy)."""
+    a = np.radians(turn_deg_)
+    rz = np.eye(4)
+    rz[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+    move = np.eye(4)
+    move[:2, 3] = np.asarray(before_center) + np.asarray(shift)
+    back = np.eye(4)
+    back[:2, 3] = -np.asarray(before_center)
+    return move @ rz @ back @ pose
+
+
+def check_correction(corrected: np.ndarray, tcp: np.ndarray, config) -> tuple[float, float, str]:
+    """(shift mm, turn deg, why it is refused or "") of a corrected pose against the policy's TCP
+    and ``config``'s bounds: not finite, too far (``max_shift``, ``max_turn_deg``), or too close to
+    be worth a re-grasp (``min_shift`` and ``min_turn_deg``: ``already-stable``)."""
+    c = config
+    if not np.isfinite(corrected).all():
+        return float("nan"), float("nan"), "the corrected pose is not finite"
+    shift = round(float(np.linalg.norm(corrected[:3, 3] - tcp[:3, 3])) * 1000, 2)
+    turn = round(turn_deg(corrected, tcp), 2)
+    if shift > c.max_shift * 1000 or turn > c.max_turn_deg:
+        return shift, turn, (f"the corrected grasp is too far from the policy's: {shift:.0f} mm, {turn:.0f} deg "
+                             f"(bounds {c.max_shift * 1000:.0f} mm, {c.max_turn_deg:.0f} deg)")
+    if shift < c.min_shift * 1000 and turn < c.min_turn_deg:
+        return shift, turn, (f"already-stable: the corrected grasp is within {c.min_shift * 1000:.0f} mm and "
+                             f"{c.min_turn_deg:.0f} deg of the policy's ({shift:.1f} mm, {turn:.1f} deg)")
+    return shift, turn, ""
 
 
 def turn_deg(a: np.ndarray, b: np.ndarray) -> float:

@@ -18,8 +18,9 @@ takes the nearest to the policy's grasp, by
 
 so a correction moves the grasp where it matters least: along the closing axis (the closing
 jaws centre the object that way anyway) before across it, and by a small turn before a large one.
-A grasp that is unstable only because it is too shallow is also lowered to the detector's depth
-(12 mm below the object's top, 15 mm above the support at least). Proposals from elsewhere (the
+A correction also grasps at least as deep as the detector does (12 mm below the object's top,
+15 mm above the support at least): a policy's grasp held 6-9 mm down a cup's rim counts as
+stable when kept, but a re-grasp that shallow slipped off (development seeds). Proposals from elsewhere (the
 detector's contacts, a GCBC action) are scored the same way and compete on the same cost, or,
 with ``prefer_proposal`` (a VLM chose them), win whenever they are stable and accepted; when the
 search found nothing, a proposal need only pass without the margins.
@@ -45,7 +46,7 @@ class ChoiceConfig:
     across_scale: float = 0.005  # m per unit of cost
     along_scale: float = 0.015
     turn_scale_deg: float = 10.0
-    regrasp_depth: float = 0.012  # below the object's top, when the policy's grasp is too shallow
+    regrasp_depth: float = 0.012  # below the object's top: a correction grasps at least this deep
     min_contact_height: float = 0.015
     margin: float = 0.6  # a corrected grasp must pass with the cone's and the patch's tolerances times this
     prior_margin: float = 0.15  # ... and the prior's tolerances times this: near where the task's grasps lie
@@ -119,9 +120,8 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
     why = a.reason[0] or "outside the task's grasp prior"
 
     base = policy_tcp.copy()
-    if a.reason[0] == "too-shallow" or not (a.overlap[0] >= sc.min_overlap):
-        top = float(np.percentile(model.points[:, 2], 95))
-        base[2, 3] = max(top - c.regrasp_depth, sc.support_z + c.min_contact_height)
+    top = float(np.percentile(model.points[:, 2], 95))
+    base[2, 3] = min(base[2, 3], max(top - c.regrasp_depth, sc.support_z + c.min_contact_height))
     yaws = np.arange(-c.yaw_reach_deg, c.yaw_reach_deg + 1e-6, c.yaw_step_deg)
     yaws = np.unique(np.r_[yaws, _aligning_turns(frame, model, policy_tcp, prior, c.align_reach_deg)])
     coarse = np.arange(-c.reach, c.reach + 1e-9, c.coarse_step)

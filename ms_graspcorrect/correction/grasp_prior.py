@@ -108,11 +108,13 @@ class ObjectFrame:
         solid = model.area / hull if hull > 0 else 0.0
         roundish = aspect < 1.15 and spread < 0.06 and solid > 0.85
         period = None if roundish else (90.0 if aspect < 1.15 else 180.0)
-        # On a cut-off view a round object's extents are those of a part; its visible rim still
-        # gives its centre and size.
-        rim = _rim_circle(model) if not model.complete else None
+        # A round body's visible rim gives its centre and size: on a cut-off view (a finger over a
+        # cup's edge), where the extents are those of a part, and on a mug, whose rectangle takes in
+        # the handle.
+        rim = _rim_circle(model)
+        handle = _handle_direction(model, *rim) if rim is not None else None
         if rim is not None:
-            period = None
+            period = None if handle is None else 180.0
         lum = model.colors @ np.array([0.299, 0.587, 0.114])
         side = ((xy - center) @ major) > 0
         polarity = False
@@ -124,6 +126,8 @@ class ObjectFrame:
         circle = rim is not None
         if circle:
             center, extents = rim[0], np.array([2 * rim[1], 2 * rim[1]])
+        if handle is not None:  # a mug: its axis points to the handle, which tells its two ends apart
+            major, polarity = handle, True
         return cls(center, major, extents, period, polarity, circle)
 
     def half_extent(self, direction: np.ndarray, model: ObjectModel) -> np.ndarray:
@@ -139,8 +143,9 @@ def _rim_circle(model: ObjectModel, min_points: int = 20, band: float = 0.05, ma
                 min_arc_deg: float = 180.0) -> tuple[np.ndarray, float] | None:
     """(centre (2,), radius) of a round object's outer rim from its visible outline, or ``None``.
 
-    A circle is fitted to the outline's points (algebraically), then again to those within
-    ``band`` of the outermost radius (a cup's inner rim drops out). The result is used only when
+    A circle is fitted to the outline's points (algebraically), again to those not past 1.15 times
+    their median distance from it (a mug's handle drops out), and again to those within ``band`` of
+    the outer radius (the 85th percentile: a cup's inner rim drops out). The result is used only when
     those rim points run on continuously (no gap over ``max_gap_deg`` but the two largest: where
     the image's border or a finger cuts the rim) over at least ``min_arc_deg``; a box's outline
     meets such a circle only at its corners, and a handle or a straight side leaves it."""
@@ -154,7 +159,12 @@ def _rim_circle(model: ObjectModel, min_points: int = 20, band: float = 0.05, ma
     if len(xy) < min_points:
         return None
     center, d = fit(xy)
-    rim = np.abs(d - np.percentile(d, 95)) <= band * np.percentile(d, 95)
+    inside = d <= 1.15 * np.median(d)  # a handle's outline is not the rim
+    if inside.sum() >= min_points:
+        center, _ = fit(xy[inside])
+        d = np.where(inside, np.linalg.norm(xy - center, axis=1), 0.0)
+    outer = np.percentile(d[d > 0], 85)
+    rim = np.abs(d - outer) <= band * outer
     if rim.sum() < min_points:
         return None
     center, d_rim = fit(xy[rim])
@@ -168,6 +178,25 @@ def _rim_circle(model: ObjectModel, min_points: int = 20, band: float = 0.05, ma
     if len(gaps) < 3 or gaps[2] > max_gap_deg or 360.0 - gaps[0] - gaps[1] < min_arc_deg:
         return None
     return center, radius
+
+
+def _handle_direction(model: ObjectModel, center: np.ndarray, radius: float, beyond: float = 1.2,
+                      min_points: int = 6, max_spread_deg: float = 30.0) -> np.ndarray | None:
+    """(2,) unit xy direction from a round body's centre to its handle, or ``None``.
+
+    A handle is a part of the outline that reaches past ``beyond`` times the rim's radius, on one
+    side: at least ``min_points`` outline points there, within ``max_spread_deg`` (circular standard
+    deviation) of their mean direction."""
+    xy = model.points[model.edge, :2].astype(np.float64) - center
+    d = np.linalg.norm(xy, axis=1)
+    out = xy[d > beyond * radius] / d[d > beyond * radius, None]
+    if len(out) < min_points:
+        return None
+    mean = out.mean(0)
+    r = float(np.linalg.norm(mean))
+    if r <= 0 or math.degrees(math.sqrt(max(-2 * math.log(min(r, 1.0)), 0.0))) > max_spread_deg:
+        return None
+    return mean / r
 
 
 def _face_axes(model: ObjectModel, rect_deg: float, min_gain: float = 1.3, bin_m: float = 0.001) -> float | None:

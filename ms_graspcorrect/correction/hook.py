@@ -4,9 +4,9 @@ Each step the wrapper looks at the policy's action. The grasp moment t(g) is the
 policy commands open jaws to close around a movable object seen between them by the hand camera
 (:mod:`.trigger`); the policy is not asked. Then, for that env:
 
-1. **frames**: o_t(g) is the trigger's render; o_t(g)-W is rendered from a ring of snapshots (the
-   whole simulator state, or only the arm's joints: no rendering until a grasp), then the state
-   is put back;
+1. **frames**: o_t(g) is the trigger's render; o_t(g)-W is rendered from a ring of snapshots
+   (:mod:`.snapshots`: the whole simulator state, or only the arm's joints; no rendering until a
+   grasp), then the state is put back;
 2. **target and object**: the object between the jaws (:mod:`.target`), back-projected from
    o_t(g)-W (:class:`~.stability.ObjectModel`);
 3. **keep or correct** (:mod:`.grasp_choice`): the policy's grasp is scored by the stability model
@@ -47,11 +47,13 @@ from ms_graspcorrect.kinematics import PandaIK, matrix_to_quat
 
 from .config import CorrectionConfig
 from .control import check_control_mode, control_action
-from .execution import plan_regrasp, turn_deg
+from .execution import check_correction, plan_regrasp
 from .grasp_choice import choose_grasp, gate_on_frame
-from .grasp_prior import resolve_prior
+from .grasp_prior import ObjectFrame, resolve_prior
 from .records import CorrectionRecord, RecordWriter
 from .routes import ActionRoute, CorrectionContext, make_route
+from .second_look import follow_object
+from .snapshots import SnapshotRing
 from .stability import ObjectModel
 from .target import grasp_target, task_id
 from .trigger import GraspTrigger, TriggerConfig
@@ -87,9 +89,8 @@ class GraspCorrect(gym.Wrapper):
         self.prior = resolve_prior(c.grasp_prior, task_id(u))
         self.trigger = GraspTrigger(TriggerConfig(c.close_below, c.open_above, c.min_pixels))
         self.ik = PandaIK(device=u.device)
-        self._states: deque = deque(maxlen=c.window + 1)
-        can_pack = callable(getattr(u.scene.px, "pack", None))
-        self.snapshot = "full" if c.snapshot == "physx" and not can_pack else c.snapshot
+        self.snapshots = SnapshotRing(env, c.snapshot, c.window)
+        self.snapshot = self.snapshots.kind
         self._episode = -1
         self.writer = RecordWriter(c)
         self._warm = False
@@ -100,12 +101,13 @@ class GraspCorrect(gym.Wrapper):
     # ------------------------------------------------------------------ episode
     def _reset_buffers(self):
         b = self.env.unwrapped.num_envs
-        self._states.clear()
+        self.snapshots.clear()
         self._t = 0
         self._count = np.zeros(b, int)
         self._queue: list[torch.Tensor | None] = [None] * b
         self._queue_pos = np.zeros(b, int)
         self._active: list[CorrectionRecord | None] = [None] * b
+        self._look: list[dict | None] = [None] * b  # what the second look needs, until it is taken
         self._last_open = torch.ones(b)
 
     def reset(self, **kwargs):
@@ -155,7 +157,7 @@ class GraspCorrect(gym.Wrapper):
     def _step_once(self, action):
         u = self.env.unwrapped
         a = torch.as_tensor(action, dtype=torch.float32).reshape(u.num_envs, -1).clone()
-        self._states.append(self._take_snapshot())
+        self.snapshots.take()
         opening = a[:, -1] >= self.config.close_below
         self._last_open = torch.where(opening.cpu(), a[:, -1].cpu(), self._last_open)
         events = []
@@ -177,21 +179,6 @@ class GraspCorrect(gym.Wrapper):
             info["graspcorrect"] = [r.to_json() for r in events]
         return obs, reward, terminated, truncated, info
 
-    def _take_snapshot(self):
-        u = self.env.unwrapped
-        if self.snapshot == "physx":
-            return u.scene.px.pack()
-        return u.agent.robot.get_qpos().clone() if self.snapshot == "robot" else u.get_state_dict()
-
-    def _restore_snapshot(self, state) -> None:
-        u = self.env.unwrapped
-        if self.snapshot == "physx":
-            u.scene.px.unpack(state)
-        elif self.snapshot == "robot":
-            u.agent.robot.set_qpos(state)
-        else:
-            u.set_state_dict(state)
-
     def _queued_actions(self, policy_action: torch.Tensor) -> torch.Tensor:
         targets = torch.zeros(policy_action.shape[0], 8)
         busy = torch.zeros(policy_action.shape[0], dtype=torch.bool)
@@ -207,6 +194,9 @@ class GraspCorrect(gym.Wrapper):
             if q is None:
                 continue
             self._queue_pos[b] += 1
+            if self._look[b] is not None and self._queue_pos[b] >= self._look[b]["at"]:
+                self._look_again(b)
+                q = self._queue[b]
             if self._queue_pos[b] >= q.shape[0]:
                 rec = self._active[b]
                 rec.outcome, rec.executed_steps = "corrected", int(q.shape[0])
@@ -253,12 +243,12 @@ class GraspCorrect(gym.Wrapper):
             return None
         # Frames: o_t(g) is the trigger's; o_t(g)-W from the oldest snapshot in the ring, then the
         # state is put back.
-        now = self._states[-1]
-        rec.pre_frame_steps = len(self._states) - 1
-        self._restore_snapshot(self._states[0])
+        now = self.snapshots.newest
+        rec.pre_frame_steps = len(self.snapshots) - 1
+        self.snapshots.restore(self.snapshots.oldest)
         pre = capture(self.env, [HAND_CAMERA])[HAND_CAMERA][b]
         tcp_pre = u.agent.tcp.pose.to_transformation_matrix()[b].cpu().numpy()
-        self._restore_snapshot(now)
+        self.snapshots.restore(now)
         rec.images.update(pre_grasp=pre.rgb[0], grasp=frame.rgb[0])
         tcp = u.agent.tcp.pose.to_transformation_matrix()[b].cpu().numpy().astype(np.float64)
         base = u.agent.robot.pose
@@ -310,26 +300,33 @@ class GraspCorrect(gym.Wrapper):
                 self._stage(rec, "goal", t0)
         t0 = time.perf_counter()
         rec.corrected_tcp = corrected.round(5).tolist()
-        rec.shift_mm = round(float(np.linalg.norm(corrected[:3, 3] - tcp[:3, 3])) * 1000, 2)
-        rec.turn_deg = round(turn_deg(corrected, tcp), 2)
+        rec.shift_mm, rec.turn_deg, refused = check_correction(corrected, tcp, c)
         self._stage(rec, "action", t0)
-        if not np.isfinite(corrected).all():
-            rec.reason = "the corrected pose is not finite"
-            return None
-        if rec.shift_mm > c.max_shift * 1000 or rec.turn_deg > c.max_turn_deg:
-            rec.reason = (f"the corrected grasp is too far from the policy's: {rec.shift_mm:.0f} mm, {rec.turn_deg:.0f} deg "
-                          f"(bounds {c.max_shift * 1000:.0f} mm, {c.max_turn_deg:.0f} deg)")
-            return None
-        if rec.shift_mm < c.min_shift * 1000 and rec.turn_deg < c.min_turn_deg:
-            rec.reason = (f"already-stable: the corrected grasp is within {c.min_shift * 1000:.0f} mm and "
-                          f"{c.min_turn_deg:.0f} deg of the policy's ({rec.shift_mm:.1f} mm, {rec.turn_deg:.1f} deg)")
+        if refused:
+            rec.reason = refused
             return None
 
         t0 = time.perf_counter()
-        plan = plan_regrasp(self.env, self.ik, b, tcp, corrected, float(self._last_open[b]), float(action[b, -1]),
-                            c.back_off, c.descend_steps, c.settle_steps, c.close_steps)
+        grip = (float(self._last_open[b]), float(action[b, -1]))
+        plan, backed_off = plan_regrasp(self.env, self.ik, b, tcp, corrected, *grip, c.back_off, c.descend_steps,
+                                        c.settle_steps, c.close_steps, c.release_steps)
         self._stage(rec, "plan", t0)
+        if c.look_again and self.route.name != "oracle":
+            self._look[b] = dict(at=backed_off, frame=ObjectFrame.from_model(model), whole=model.complete,
+                                 corrected=corrected, tcp=tcp, target_id=target_id, grip=grip)
         return plan
+
+    def _look_again(self, b: int) -> None:
+        """The second look once the hand has backed off (:func:`.second_look.follow_object`)."""
+        look, rec = self._look[b], self._active[b]
+        self._look[b] = None
+        t0 = time.perf_counter()
+        pos = int(self._queue_pos[b])
+        rec.look_again, plan, corrected = follow_object(self.env, self.ik, self.config, b, look)
+        if plan is not None:
+            self._queue[b] = torch.cat([self._queue[b][:pos], plan])
+            rec.corrected_tcp = corrected.round(5).tolist()
+        rec.seconds["look_again"] = round(time.perf_counter() - t0, 4)
 
     def _kept_at_grasp_frame(self, b: int, rec: CorrectionRecord, frame, target_id: int, t0: float) -> bool:
         """The gate on o_t(g) alone, before any state is restored (``keep_from_grasp_frame``):

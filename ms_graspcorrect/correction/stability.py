@@ -9,22 +9,25 @@ half-span, and not below the fingertips. A grasp is **stable** when all of these
 names the first that fails):
 
 1. ``nothing-between-jaws``: at least ``min_points`` object points lie in the slab;
-2. ``too-wide``: the contacts' width along y (outermost slab points) fits the jaws' span less a
+2. ``jaw-on-object``: neither open finger comes down on the object: its footprint (the pad's
+   width, from the jaws' half-span outward by the finger's thickness) holds no more than
+   ``max_foot_points`` object points above the fingertips;
+3. ``too-wide``: the contacts' width along y (outermost slab points) fits the jaws' span less a
    margin;
-3. ``not-antipodal``: at each jaw, the outline's direction at the first touch of each bin across
+4. ``not-antipodal``: at each jaw, the outline's direction at the first touch of each bin across
    the pad (median over the bins the pad touches, corners left out) is turned from the pad by
    at most the friction cone's half-angle atan(mu). mu = 1.15: ManiSkill's Panda fingers are
    made of a "gripper" material of friction 2.0, objects of SAPIEN's default 0.3, and PhysX
    averages the two (a 49 deg cone). Past it the object slides and turns in the closing hand,
    so it ends up in the hand crooked;
-4. ``patch-off-object``: each pad's width is covered by the object over at least ``min_patch``
+5. ``patch-off-object``: each pad's width is covered by the object over at least ``min_patch``
    (the contact patch is on the object, not past its end or its corner), counted over the part
    of the pad the view can tell about (not where a finger or the image's border cuts the
    outline);
-5. ``too-shallow``: the pads overlap the object's height (top from the view, bottom at the
+6. ``too-shallow``: the pads overlap the object's height (top from the view, bottom at the
    support) by at least ``min_overlap``, and the TCP is at least ``min_tcp_height`` above the
    support;
-6. ``off-centre-torque``: the visible centroid is within ``max_lever`` of the object's half-extent
+7. ``off-centre-torque``: the visible centroid is within ``max_lever`` of the object's half-extent
    from the closing line, so that gravity's torque about that line stays small (ManiSkill's
    peg solution grasps at 0.5 of the half-length; a grasp past 0.8 of it swings). Checked only
    when the view is complete (the object neither runs out of the image nor behind the hand):
@@ -43,7 +46,7 @@ import numpy as np
 
 from ms_graspcorrect.detection.geometry import ObjectView
 
-REASONS = ("nothing-between-jaws", "too-wide", "not-antipodal", "patch-off-object", "too-shallow",
+REASONS = ("nothing-between-jaws", "jaw-on-object", "too-wide", "not-antipodal", "patch-off-object", "too-shallow",
            "off-centre-torque")
 
 
@@ -69,6 +72,10 @@ class StabilityConfig:
         min_tcp_height: the TCP's least height above the support along the approach (m): the
             fingertips reach about a pad half-length below it.
         round_face_deg: the face criterion's limit for a round object (see :func:`assess`).
+        finger_thickness: how far (m) each finger reaches outward from its pad's face.
+        finger_clearance: the gap (m) between the open pad and the object a finger's footprint
+            starts at (pixels of a face next to the pad stray this far).
+        max_foot_points: object points above the fingertips a finger's footprint may hold.
     """
 
     pad_half_width: float = 0.009
@@ -84,6 +91,9 @@ class StabilityConfig:
     support_z: float = 0.0
     min_tcp_height: float = 0.008
     round_face_deg: float = 50.0
+    finger_thickness: float = 0.008
+    finger_clearance: float = 0.001
+    max_foot_points: int = 2
 
     @property
     def cone_deg(self) -> float:
@@ -307,7 +317,15 @@ def assess(model: ObjectModel, poses: np.ndarray, half_span: float,
     lever = np.abs(cq[:, 0]) / half_x
 
     cone = c.round_face_deg if round_object else c.cone_deg
-    checks = [n >= c.min_points, width <= 2 * half_span - c.width_margin, face_deg <= cone,
+    # Where each open finger comes down (its pad at y = +-half_span, its body outward of it): object
+    # material there, above the fingertips, is landed on, not closed on (a finger on a ring's wall
+    # while the jaws straddle its hole; the slab's outermost outline is then the hole's edge).
+    ay = np.abs(qy)
+    foot = ((np.abs(qx) <= c.pad_half_width) & (ay >= half_span + c.finger_clearance)
+            & (ay <= half_span + c.finger_thickness) & (qz <= c.pad_half_length))
+    landed = np.maximum((foot & (qy > 0)).sum(1), (foot & (qy < 0)).sum(1)) > c.max_foot_points
+
+    checks = [n >= c.min_points, ~landed, width <= 2 * half_span - c.width_margin, face_deg <= cone,
               patch >= c.min_patch, (overlap >= c.min_overlap) & tips_clear,
               (lever <= c.max_lever) | (not model.complete)]  # a cut-off view's centroid is not the object's
     stable = np.logical_and.reduce(checks)

@@ -39,12 +39,16 @@ class ObjectView:
         return cls(frame.rgb[b], frame.depth[b], mask.astype(bool), frame.intrinsic[b], frame.extrinsic[b])
 
     def backproject(self, uv: np.ndarray, depth: np.ndarray | None = None) -> np.ndarray:
-        """World points (N, 3) of pixels ``uv`` (N, 2) (x, y) at their depth (or ``depth``)."""
+        """World points (N, 3) of pixels ``uv`` (N, 2) (x, y: column and row indices) at their depth
+        (or ``depth``). Pixel (u, v) covers [u, u + 1) x [v, v + 1) in the OpenCV intrinsic's image
+        coordinates (SAPIEN's ``intrinsic_cv``), so its centre is at (u + 0.5, v + 0.5): without the
+        half pixel every point was off by about 1-2 mm on the hand camera (measured against the
+        simulator's object poses)."""
         uv = np.atleast_2d(uv).astype(np.float64)
         if depth is None:
             depth = self.depth_at(uv)
         k_inv = np.linalg.inv(self.intrinsic)
-        rays = np.c_[uv, np.ones(len(uv))] @ k_inv.T
+        rays = np.c_[uv + 0.5, np.ones(len(uv))] @ k_inv.T
         cam = rays * np.asarray(depth)[:, None]
         r, t = self.extrinsic[:, :3], self.extrinsic[:, 3]
         return (cam - t) @ r  # R^T (x - t), row-wise

@@ -10,17 +10,20 @@ from ms_graspcorrect.detection.geometry import ObjectView
 
 def box_view(length: float, width: float, height: float, yaw_deg: float = 0.0, center=(0.0, 0.0),
              dark_end: bool = False, size: int = 200, focal: float = 220.0, camera_height: float = 0.35,
-             disc: bool = False, cross: bool = False, camera_xy=None) -> ObjectView:
+             disc: bool = False, cross: bool = False, camera_xy=None, handle: float = 0.0,
+             hole: float = 0.0) -> ObjectView:
     """The box's top face (+x half dark when ``dark_end``: a peg's coloured head) from above; with
-    ``disc``, a cylinder's (diameter ``length``); with ``cross``, a plus of two such bars. The
-    camera looks down from above ``camera_xy`` (default: the box's centre)."""
+    ``disc``, a cylinder's (diameter ``length``), with a mug's handle ``handle`` long (8 mm wide)
+    toward +x when ``handle > 0``; with ``cross``, a plus of two such bars; with ``hole > 0``, a
+    square ring (a centred square hole of that side through the box). The camera looks down from
+    above ``camera_xy`` (default: the box's centre)."""
     k = np.array([[focal, 0, size / 2], [0, focal, size / 2], [0, 0, 1.0]])
     rot = np.diag([1.0, -1.0, -1.0])  # world -> camera: looking down, image y toward world -y
     cam_xy = center if camera_xy is None else camera_xy
     cam = np.array([cam_xy[0], cam_xy[1], camera_height])
     ext = np.c_[rot, -rot @ cam]
     v, u = np.mgrid[0:size, 0:size]
-    rays = np.stack([(u - size / 2) / focal, (v - size / 2) / focal, np.ones_like(u, dtype=float)], -1)
+    rays = np.stack([(u + 0.5 - size / 2) / focal, (v + 0.5 - size / 2) / focal, np.ones_like(u, dtype=float)], -1)  # pixel centres
     # The top face at z = height: camera depth camera_height - height.
     d_top = camera_height - height
     world = (rays * d_top) @ rot + cam  # R^T x + c (rot is its own inverse)
@@ -29,8 +32,12 @@ def box_view(length: float, width: float, height: float, yaw_deg: float = 0.0, c
     rel = world[..., :2] - np.asarray(center)
     s, t = rel @ major, rel @ minor
     mask = (np.hypot(s, t) <= length / 2) if disc else (np.abs(s) <= length / 2) & (np.abs(t) <= width / 2)
+    if disc and handle > 0:
+        mask |= (s >= 0) & (s <= length / 2 + handle) & (np.abs(t) <= 0.004)
     if cross:
         mask |= (np.abs(t) <= length / 2) & (np.abs(s) <= width / 2)
+    if hole > 0:
+        mask &= ~((np.abs(s) < hole / 2) & (np.abs(t) < hole / 2))
     depth = np.where(mask, d_top, camera_height)
     rgb = np.full((size, size, 3), 120, np.uint8)
     rgb[mask] = (230, 230, 230)

@@ -43,8 +43,8 @@ def test_a_grasp_kept_at_the_grasp_frame_never_touches_the_simulator():
         plain_pose = _final_target_pose(env)
         hooked = GraspCorrect(env, CorrectionConfig(keep_from_grasp_frame=True, compose_goal=False))
         restores = []
-        real = hooked._restore_snapshot
-        hooked._restore_snapshot = lambda *a, **k: (restores.append(1), real(*a, **k))[1]
+        real = hooked.snapshots.restore
+        hooked.snapshots.restore = lambda *a, **k: (restores.append(1), real(*a, **k))[1]
         row = run_episode(env, hooked, load_policy("expert-clean", env, TASK), seed=2, fresh_scene=True)
         assert row["outcome"] == "kept-policy-grasp" and row["reason"] == "policy-grasp-stable (at the grasp frame)"
         assert not restores

@@ -35,6 +35,31 @@ def test_stability_model(box, turn, shift, stable, reason):
         assert a.face_deg[0] == pytest.approx(turn, abs=5)
 
 
+def test_a_finger_coming_down_on_a_rings_wall_is_not_a_grasp():
+    """A 7 cm square ring with a 4 cm hole, jaws open to 5.5 cm: closing along y just inside the
+    hole by the -x wall puts both fingers on the +-y walls (the slab's outermost outline is the
+    hole's edge, 40 mm apart, which used to pass as a stable 41 mm grasp); closing across the
+    -x wall, one finger in the hole, is a grasp."""
+    ring = model_of(length=0.07, width=0.07, height=0.02, hole=0.04)
+    on_walls = assess(ring, top_down_tcp(-0.0184, 0.0, 0.012, 90)[None], half_span=0.0275)
+    assert not on_walls.stable[0] and on_walls.reason[0] == "jaw-on-object", on_walls.summary(0)
+    wall = assess(ring, top_down_tcp(-0.0275, 0.0, 0.012, 0)[None], half_span=0.0275)
+    assert wall.stable[0], wall.summary(0)
+    assert wall.width[0] == pytest.approx(0.015, abs=0.003)
+
+
+def test_a_correction_grasps_at_least_as_deep_as_the_detector():
+    """A grasp on a 4 cm tall bar with the pads' lower 8 mm on it passes the stability model on
+    depth, but corrected for its turn (past the cone) the re-grasp goes 12 mm down its top (a
+    shallow re-grasp slipped off cups)."""
+    bar = model_of(**BAR)
+    shallow = top_down_tcp(0.0, 0.0, 0.04 - 0.008 + 0.0095, 90 + 55)
+    assert assess(bar, shallow[None], half_span=0.04).overlap[0] == pytest.approx(0.008, abs=0.001)
+    choice = choose_grasp(bar, shallow, half_span=0.04)
+    assert not choice.keep and choice.reason == "policy grasp not-antipodal"
+    assert choice.pose[2, 3] == pytest.approx(0.04 - 0.012, abs=0.002)
+
+
 def test_too_shallow_and_too_wide_grasps_are_unstable():
     m = model_of(**CUBE)
     shallow = assess(m, top_down_tcp(0, 0, 0.052, 90)[None], half_span=0.04)
@@ -142,6 +167,34 @@ def test_a_cut_off_cups_centre_comes_from_its_rim_so_its_offset_is_checked():
     for box in (dict(length=0.06, width=0.06), dict(length=0.09, width=0.03)):  # cut-off boxes are not cups
         cut = ObjectModel.from_view(box_view(height=0.05, center=(0.0, 0.10), camera_xy=(0.0, 0.0), camera_height=0.3, **box))
         assert not cut.complete and not ObjectFrame.from_model(cut).circle
+
+
+@pytest.mark.parametrize("yaw", [0.0, 70.0, -150.0])
+def test_a_mugs_frame_is_its_bodys_rim_and_points_to_its_handle(yaw):
+    """A 5.6 cm mug with a 1.6 cm handle: the frame's centre is the body's (the handle pulls its
+    minimum-area rectangle's centre 4-5 mm off), its axis points to the handle, and a prior fitted
+    from grasps closing across the body (clear of the handle) refuses one closing through the handle
+    and one 10 mm off the body's centre toward it."""
+    import cv2
+
+    def mug(turn: float) -> ObjectModel:
+        return ObjectModel.from_view(box_view(length=0.056, width=0.056, height=0.07, disc=True, handle=0.016,
+                                              yaw_deg=turn))
+
+    m = mug(yaw)
+    frame = ObjectFrame.from_model(m)
+    a = np.radians(yaw)
+    assert frame.circle and frame.polarity and frame.period_deg == 180.0
+    assert np.linalg.norm(frame.center) < 0.002 and frame.extents[0] == pytest.approx(0.056, abs=0.003)
+    assert frame.major @ [np.cos(a), np.sin(a)] > 0.99
+    assert np.linalg.norm(cv2.minAreaRect(m.points[:, :2].astype(np.float32))[0]) > 0.004  # what the frame used to be
+    demos = [(mug(t), top_down_tcp(0.0, 0.0, 0.055, t + 90)) for t in (0.0, 40.0, 200.0)]
+    prior = fit_prior(demos, "mug")
+    assert prior.yaw is not None and prior.signed
+    ok = lambda tcp: bool(prior.accepts(grasp_features(frame, m, tcp[None]), frame, m.complete)[0])  # noqa: E731
+    assert ok(top_down_tcp(0.0, 0.0, 0.055, yaw + 90))
+    assert not ok(top_down_tcp(0.0, 0.0, 0.055, yaw))  # a finger through the handle
+    assert not ok(top_down_tcp(0.01 * np.cos(a), 0.01 * np.sin(a), 0.055, yaw + 90))
 
 
 @pytest.mark.parametrize("yaw", [0.0, 20.0, -35.0])

@@ -214,3 +214,32 @@ def test_packed_physx_snapshot_renders_the_same_pre_grasp_frame_as_the_state_dic
         after[mode] = tcps[-1][:3, 3]
     assert np.abs(images["physx"] - images["full"]).max() <= 2
     np.testing.assert_allclose(after["physx"], after["full"], atol=2e-3)
+
+
+def test_the_correction_follows_an_object_that_moved_before_the_regrasp():
+    """Once the hand has backed off, the hook looks again: the cube, pushed 2 cm while the hand was
+    up (as a policy's own approach pushes objects), is seen there, and the re-grasp lands on it."""
+    env = make_env("PickCube-v1", max_episode_steps=400)
+    hooked = GraspCorrect(env, CorrectionConfig(correction="proposal", compose_goal=False))
+    look = hooked._look_again
+
+    def push_then_look(b):
+        from mani_skill.utils.structs.pose import Pose
+
+        cube = env.unwrapped.cube
+        p = cube.pose.p.clone()
+        p[:, 0] += 0.02
+        cube.set_pose(Pose.create_from_pq(p=p, q=cube.pose.q))
+        return look(b)
+
+    hooked._look_again = push_then_look
+    records, _, tcps = run(env, hooked, seed=1)
+    start = next(r for r in records if r["outcome"] == "pending")
+    done = next(r for r in records if r["outcome"] == "corrected")
+    assert done["look_again"]["seen"] and done["look_again"]["followed"], done["look_again"]
+    assert done["look_again"]["shift_mm"] == pytest.approx(20.0, abs=2.0)
+    moved = np.asarray(done["corrected_tcp"])[:3, 3] - np.asarray(start["corrected_tcp"])[:3, 3]
+    np.testing.assert_allclose(moved, [0.02, 0.0, 0.0], atol=0.002)
+    end = tcps[done["step"] + done["executed_steps"] - 1]
+    assert np.linalg.norm(end[:3, 3] - np.asarray(done["corrected_tcp"])[:3, 3]) < 0.01
+    env.close()

@@ -1,0 +1,57 @@
+"""The second look: once the hand has backed off, see the object again and follow it if it moved.
+
+The corrected grasp is chosen on o_t(g)-W, but a policy's own approach can push the object before
+its jaws close (7-80 mm on StackCups-v1's development seeds), and a finger pressed on a rim tilts
+it. With the hand backed off and held open (``CorrectionConfig.release_steps``), the hand camera
+renders the object again; when both views show the whole object (or its rim), the object's move
+between its two frames (:class:`~.grasp_prior.ObjectFrame`: the centre's shift and, for a
+non-round object, the smallest turn its symmetry allows) carries the corrected grasp along, and
+the rest of the re-grasp is planned again from where the hand is.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ms_graspcorrect.cameras import capture
+from ms_graspcorrect.detection.geometry import ObjectView
+from ms_graspcorrect.grasp_moment import HAND_CAMERA, robot_segmentation_ids
+
+from .execution import moved_with, object_motion, plan_regrasp
+from .grasp_prior import ObjectFrame
+from .stability import ObjectModel
+
+
+def follow_object(env, ik, config, b: int, look: dict):
+    """(record, plan or ``None``, corrected pose or ``None``) for env ``b``: the record says whether
+    the object was seen, how far it moved (``shift_mm``, ``turn_deg``) and whether the grasp
+    followed it; the plan (T, 8) replaces the rest of the correction's when it did.
+
+    ``look``: what the correction knew: the object's ``frame`` on o_t(g)-W and whether that view
+    was ``whole``, the ``corrected`` pose, the policy's ``tcp``, the ``target_id`` and the ``grip``
+    (opening and closing commands)."""
+    c = config
+    frame = capture(env, [HAND_CAMERA])[HAND_CAMERA][b]
+    mask = frame.segmentation[0] == look["target_id"]
+    rec = dict(seen=bool(mask.sum() >= c.min_pixels), followed=False)
+    if not rec["seen"]:
+        return rec, None, None
+    model = ObjectModel.before_grasp(ObjectView.from_frame(frame, mask), frame.segmentation[0],
+                                     robot_segmentation_ids(env), look["tcp"])
+    before, now = look["frame"], ObjectFrame.from_model(model)
+    shift, turn = object_motion(before, now)
+    distance = float(np.linalg.norm(shift))
+    rec.update(shift_mm=round(distance * 1000, 2), turn_deg=round(turn, 2))
+    whole = (model.complete or now.circle) and (look["whole"] or before.circle)
+    moved = distance > c.look_again_shift or abs(turn) > c.look_again_turn_deg
+    if not (whole and moved and distance <= c.max_shift):
+        return rec, None, None
+    corrected = moved_with(look["corrected"], before.center, shift, turn)
+    try:
+        plan, _ = plan_regrasp(env, ik, b, look["tcp"], corrected, *look["grip"], c.back_off, c.descend_steps,
+                               c.settle_steps, c.close_steps, retreat=False)
+    except ValueError as e:  # unreachable where the object went: carry on as planned
+        rec["error"] = str(e)
+        return rec, None, None
+    rec["followed"] = True
+    return rec, plan, corrected
