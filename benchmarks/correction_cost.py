@@ -4,8 +4,10 @@ VLM time, where a VLM answered, is part of ``detection``).
     .venv/bin/python benchmarks/correction_cost.py docs/results/correction_independent/episodes.jsonl
 
 Prints, per task, the median of each stage over the "with" episodes whose hook fired: kept grasps
-(the gate's verdict) and re-grasps (the whole correction up to the plan) separately. The
-execution's env steps are not counted: they replace the policy's own steps.
+(the gate's verdict) and re-grasps separately. ``total`` is the correction up to the plan;
+``look_again`` is the second look once the hand has backed off (a render, the object seen again,
+and a new plan when it moved), and ``all local`` their sum, the whole local compute of a
+correction. The execution's env steps are not counted: they replace the policy's own steps.
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ import numpy as np
 
 from ms_graspcorrect.jsonl import read_results
 
-STAGES = ("frames", "perception", "choice", "detection", "goal", "route", "action", "plan", "total")
+STAGES = ("frames", "perception", "choice", "detection", "goal", "route", "action", "plan", "total", "look_again",
+          "all local")
 
 
 def main(paths: list[str]) -> None:
@@ -28,7 +31,9 @@ def main(paths: list[str]) -> None:
             if r["condition"] != "with" or "seconds" not in r:
                 continue
             kind = "re-grasp" if r.get("outcome") == "corrected" else "kept"
-            groups[(r["task"], kind)].append(r["seconds"])
+            seconds = dict(r["seconds"])
+            seconds["all local"] = seconds.get("total", 0.0) + seconds.get("look_again", 0.0)
+            groups[(r["task"], kind)].append(seconds)
     print("| task | verdict | n | " + " | ".join(STAGES) + " |")
     print("|---|---|---|" + "---|" * len(STAGES))
     every = defaultdict(list)

@@ -216,11 +216,8 @@ def test_packed_physx_snapshot_renders_the_same_pre_grasp_frame_as_the_state_dic
     np.testing.assert_allclose(after["physx"], after["full"], atol=2e-3)
 
 
-def test_the_correction_follows_an_object_that_moved_before_the_regrasp():
-    """Once the hand has backed off, the hook looks again: the cube, pushed 2 cm while the hand was
-    up (as a policy's own approach pushes objects), is seen there, and the re-grasp lands on it."""
-    env = make_env("PickCube-v1", max_episode_steps=400)
-    hooked = GraspCorrect(env, CorrectionConfig(correction="proposal", compose_goal=False))
+def _pushed_while_backed_off(env, hooked, dx: float):
+    """Run seed 1 with the cube moved ``dx`` (m, world x) just before the hook's second look."""
     look = hooked._look_again
 
     def push_then_look(b):
@@ -228,7 +225,7 @@ def test_the_correction_follows_an_object_that_moved_before_the_regrasp():
 
         cube = env.unwrapped.cube
         p = cube.pose.p.clone()
-        p[:, 0] += 0.02
+        p[:, 0] += dx
         cube.set_pose(Pose.create_from_pq(p=p, q=cube.pose.q))
         return look(b)
 
@@ -236,10 +233,23 @@ def test_the_correction_follows_an_object_that_moved_before_the_regrasp():
     records, _, tcps = run(env, hooked, seed=1)
     start = next(r for r in records if r["outcome"] == "pending")
     done = next(r for r in records if r["outcome"] == "corrected")
+    return start, done, tcps[done["step"] + done["executed_steps"] - 1]
+
+
+def test_the_correction_follows_an_object_that_moved_before_the_regrasp():
+    """Once the hand has backed off, the hook looks again: the cube, pushed 2 cm while the hand was
+    up (as a policy's own approach pushes objects), is seen there, and the re-grasp lands on it.
+    Pushed out of the hand camera's view, it is not seen, and the correction goes on as planned."""
+    env = make_env("PickCube-v1", max_episode_steps=400)
+    config = CorrectionConfig(correction="proposal", compose_goal=False)
+    start, done, end = _pushed_while_backed_off(env, GraspCorrect(env, config), 0.02)
     assert done["look_again"]["seen"] and done["look_again"]["followed"], done["look_again"]
     assert done["look_again"]["shift_mm"] == pytest.approx(20.0, abs=2.0)
     moved = np.asarray(done["corrected_tcp"])[:3, 3] - np.asarray(start["corrected_tcp"])[:3, 3]
     np.testing.assert_allclose(moved, [0.02, 0.0, 0.0], atol=0.002)
-    end = tcps[done["step"] + done["executed_steps"] - 1]
     assert np.linalg.norm(end[:3, 3] - np.asarray(done["corrected_tcp"])[:3, 3]) < 0.01
+    start, done, end = _pushed_while_backed_off(env, GraspCorrect(env, config), 0.5)
+    assert done["look_again"] == {"seen": False, "followed": False}
+    assert done["corrected_tcp"] == start["corrected_tcp"]
+    assert np.linalg.norm(end[:3, 3] - np.asarray(start["corrected_tcp"])[:3, 3]) < 0.01
     env.close()
