@@ -61,7 +61,7 @@ def bookkeeping_ms(task: str, n: int = 300) -> dict[str, float]:
 
     out = dict(step=per_call(lambda: env.step(hold)), trigger=per_call(lambda: trigger.closing_open_jaws(env, hold)))
     for mode in SNAPSHOTS:  # the hook's own snapshot call, per kind (no reset: nothing is rendered)
-        out[mode] = per_call(GraspCorrect(env, CorrectionConfig(snapshot=mode))._take_snapshot)
+        out[mode] = per_call(GraspCorrect(env, CorrectionConfig(snapshot=mode)).snapshots.take)
     env.close()
     return out
 
