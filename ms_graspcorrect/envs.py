@@ -7,7 +7,7 @@ from pathlib import Path
 
 import gymnasium as gym
 
-from ms_graspcorrect.tasks import TASK_IDS
+from ms_graspcorrect.tasks import TASK_IDS, V2_TASK_IDS
 
 #: Stock ManiSkill tasks the experts (and later the hook) support.
 STOCK_TASK_IDS = ("StackCube-v1", "PegInsertionSide-v1", "PickCube-v1", "PlugCharger-v1")
@@ -25,7 +25,7 @@ def prepare_runtime() -> None:
 
 def check_task(task: str) -> None:
     """Raise ``ValueError`` for a task id :func:`make_env` does not know."""
-    known = TASK_IDS + STOCK_TASK_IDS
+    known = TASK_IDS + V2_TASK_IDS + STOCK_TASK_IDS
     if task not in known:
         raise ValueError(f"Unknown task {task!r}. Available: {', '.join(known)}.")
 
@@ -34,7 +34,7 @@ def make_env(task: str, obs_mode: str = "state", render: bool = False, num_envs:
     """A CPU-simulated env for ``task`` with joint-position control, as the experts drive it.
 
     Args:
-        task: one of :data:`TASK_IDS` or :data:`STOCK_TASK_IDS`.
+        task: one of :data:`TASK_IDS`, :data:`V2_TASK_IDS` or :data:`STOCK_TASK_IDS`.
         obs_mode: ManiSkill observation mode; ``"state"`` renders nothing and is ~50x faster.
         render: also set ``render_mode="rgb_array"`` for pictures and videos.
         kwargs: passed to ``gym.make`` (they override the defaults here).

@@ -2,6 +2,7 @@
 
 from .base import GraspTaskEnv
 from .insert_peg import InsertPegEnv
+from .insert_peg_v2 import InsertPegV2Env
 from .place_cups import PlaceCupsEnv
 from .sort_shape import SortShapeEnv
 from .stack_blocks import StackBlocksEnv
@@ -9,5 +10,7 @@ from .stack_cups import StackCupsEnv
 
 #: This package's task ids, in the paper's order (Table 1).
 TASK_IDS = ("StackBlocks-v1", "SortShape-v1", "InsertPeg-v1", "StackCups-v1", "PlaceCups-v1")
+#: The tasks rebuilt at RLBench's proportions (issue 13); more will follow.
+V2_TASK_IDS = ("InsertPeg-v2",)
 
-__all__ = ["TASK_IDS", "GraspTaskEnv", "InsertPegEnv", "PlaceCupsEnv", "SortShapeEnv", "StackBlocksEnv", "StackCupsEnv"]
+__all__ = ["TASK_IDS", "V2_TASK_IDS", "GraspTaskEnv", "InsertPegEnv", "InsertPegV2Env", "PlaceCupsEnv", "SortShapeEnv", "StackBlocksEnv", "StackCupsEnv"]

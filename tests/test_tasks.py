@@ -8,14 +8,14 @@ import pytest
 import torch
 
 import ms_graspcorrect  # noqa: F401  (registers the tasks)
-from ms_graspcorrect.tasks import TASK_IDS
+from ms_graspcorrect.tasks import TASK_IDS, V2_TASK_IDS
 
 
 def scene_state(env) -> np.ndarray:
     return env.unwrapped.get_state().cpu().numpy()
 
 
-@pytest.mark.parametrize("task", TASK_IDS)
+@pytest.mark.parametrize("task", TASK_IDS + V2_TASK_IDS)
 def test_same_seed_same_scene(task, state_env):
     env = state_env(task)
     env.reset(seed=3)
@@ -28,7 +28,7 @@ def test_same_seed_same_scene(task, state_env):
     assert not np.allclose(a, b), "different seeds gave the same scene"
 
 
-@pytest.mark.parametrize("task", TASK_IDS)
+@pytest.mark.parametrize("task", TASK_IDS + V2_TASK_IDS)
 def test_step_and_grasp_interface(task, state_env):
     env = state_env(task)
     obs, _ = env.reset(seed=0)
@@ -53,7 +53,7 @@ def test_step_and_grasp_interface(task, state_env):
     assert len(desc) == 1 and isinstance(desc[0], str) and len(desc[0]) > 10
 
 
-@pytest.mark.parametrize("task", TASK_IDS)
+@pytest.mark.parametrize("task", TASK_IDS + V2_TASK_IDS)
 def test_descriptions_vary_across_seeds(task, state_env):
     env = state_env(task)
     seen = set()
@@ -63,7 +63,7 @@ def test_descriptions_vary_across_seeds(task, state_env):
     assert len(seen) >= 3
 
 
-@pytest.mark.parametrize("task", TASK_IDS)
+@pytest.mark.parametrize("task", TASK_IDS + V2_TASK_IDS)
 def test_variation_option_selects_target(task, state_env):
     env = state_env(task)
     u = env.unwrapped
@@ -73,7 +73,7 @@ def test_variation_option_selects_target(task, state_env):
         assert name in u.task_description[0]
 
 
-@pytest.mark.parametrize("task", TASK_IDS)
+@pytest.mark.parametrize("task", TASK_IDS + V2_TASK_IDS)
 def test_render_all_cameras(task):
     env = gym.make(task, obs_mode="rgb+depth+segmentation", control_mode="pd_joint_pos", sim_backend="cpu",
                    render_mode="rgb_array")

@@ -265,9 +265,9 @@ def table_1(summary: dict, conditions=CONDITIONS) -> str:
 
 def _task_order(t: str) -> tuple:
     from ms_graspcorrect.envs import STOCK_TASK_IDS
-    from ms_graspcorrect.tasks import TASK_IDS
+    from ms_graspcorrect.tasks import TASK_IDS, V2_TASK_IDS
 
-    order = list(TASK_IDS) + list(STOCK_TASK_IDS)
+    order = list(TASK_IDS) + list(V2_TASK_IDS) + list(STOCK_TASK_IDS)
     return (order.index(t) if t in order else len(order), t)
 
 

@@ -1,0 +1,57 @@
+"""Placements set by hand, for testing a task's success test (and measuring how tolerant it is)."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from mani_skill.utils.structs.pose import Pose
+
+from .base import quat_yaw, rotate_z, yaw_quat
+
+
+def hold_still(env) -> torch.Tensor:
+    """The action that keeps the arm where it is (joint targets = the present joints, jaws open)."""
+    u = env.unwrapped
+    qpos = u.agent.robot.get_qpos()
+    return torch.cat([qpos[:, :7], torch.ones(qpos.shape[0], 1, device=qpos.device)], -1)
+
+
+def settle(env, steps: int = 60) -> dict:
+    """Step the env ``steps`` times holding the arm still; the last ``info``."""
+    a = hold_still(env)
+    info = {}
+    for _ in range(steps):
+        _, _, _, _, info = env.step(a)
+    return info
+
+
+def drop_ring_on_spoke(env, turn_deg: float = 0.0, offset=(0.0, 0.0), height: float = 0.005,
+                       tilt_deg: float = 0.0, steps: int = 60) -> dict:
+    """InsertPeg-v2: set the ring above the target spoke, turned ``turn_deg`` from its yaw, its
+    centre ``offset`` (m, in the spoke's frame) from the spoke's axis and its bottom ``height``
+    over the spoke's top (or tilted ``tilt_deg`` about its x axis), let it go, and step; the
+    last ``info`` (``success``, ``is_placed``, ...)."""
+    u = env.unwrapped
+    foot = u._spoke_axis()
+    yaw = quat_yaw(foot.q)
+    local = torch.tensor([[offset[0], offset[1], 0.0]], device=u.device).expand(u.num_envs, 3)
+    p = foot.p + rotate_z(local, yaw)
+    p[:, 2] += u.SPOKE_H + height + u.RING_HALF_H
+    q = yaw_quat(yaw + math.radians(turn_deg))
+    if tilt_deg:
+        t = math.radians(tilt_deg) / 2
+        tilt = torch.tensor([[math.cos(t), math.sin(t), 0.0, 0.0]], device=u.device).expand(u.num_envs, 4)
+        q = _quat_mul(q, tilt)
+    u.ring.set_pose(Pose.create_from_pq(p=p, q=q))
+    u.ring.set_linear_velocity(torch.zeros(u.num_envs, 3))
+    u.ring.set_angular_velocity(torch.zeros(u.num_envs, 3))
+    return settle(env, steps)
+
+
+def _quat_mul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    aw, ax, ay, az = a.unbind(-1)
+    bw, bx, by, bz = b.unbind(-1)
+    return torch.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                        aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1)
