@@ -20,6 +20,15 @@ SPOKE_COLORS = {
 }
 
 
+def ring_wall_grasp(ring: Pose, outer_half: float, inner_half: float, half_height: float) -> Pose:
+    """A square ring's grasp: across the wall facing the robot (the wall normal closest to -x),
+    8 mm below its top."""
+    yaw = nearest_symmetric_yaw(quat_yaw(ring.q), math.pi / 2, math.pi)
+    r = (outer_half + inner_half) / 2
+    center = ring.p + torch.stack([torch.cos(yaw) * r, torch.sin(yaw) * r, torch.full_like(yaw, half_height - 0.008)], -1)
+    return top_down_grasp(center, yaw)
+
+
 @register_env("InsertPeg-v1", max_episode_steps=200)
 class InsertPegEnv(GraspTaskEnv):
     """
@@ -84,12 +93,7 @@ class InsertPegEnv(GraspTaskEnv):
         return Pose.create_from_pq(p=stand.p + rotate_z(local, quat_yaw(stand.q)), q=stand.q)
 
     def reference_grasp(self) -> Pose:
-        ring = self.ring.pose
-        # Grasp the wall facing the robot (the wall normal closest to -x), closing across it.
-        yaw = nearest_symmetric_yaw(quat_yaw(ring.q), math.pi / 2, math.pi)
-        r = (self.RING_OUTER + self.RING_INNER) / 2
-        center = ring.p + torch.stack([torch.cos(yaw) * r, torch.sin(yaw) * r, torch.full_like(yaw, self.RING_HALF_H - 0.008)], -1)
-        return top_down_grasp(center, yaw)
+        return ring_wall_grasp(self.ring.pose, self.RING_OUTER, self.RING_INNER, self.RING_HALF_H)
 
     def placement_waypoints(self):
         top = self._spoke_top()

@@ -20,7 +20,8 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 
 from . import builders
-from .base import GraspTaskEnv, nearest_symmetric_yaw, place_fixture, quat_yaw, rotate_z, top_down_grasp, yaw_quat
+from .base import GraspTaskEnv, nearest_symmetric_yaw, place_fixture, quat_yaw, rotate_z, yaw_quat
+from .insert_peg import ring_wall_grasp
 
 #: RLBench's 20 colours (``rlbench/const.py``: ``colors``), in its order.
 RLBENCH_COLORS = {
@@ -127,12 +128,7 @@ class InsertPegV2Env(GraspTaskEnv):
         return Pose.create_from_pq(p=base.p + rotate_z(local, quat_yaw(base.q)), q=base.q)
 
     def reference_grasp(self) -> Pose:
-        ring = self.ring.pose
-        # The wall facing the robot (its normal closest to -x), closed across, as in v1.
-        yaw = nearest_symmetric_yaw(quat_yaw(ring.q), math.pi / 2, math.pi)
-        r = (self.RING_OUTER + self.RING_INNER) / 2
-        center = ring.p + torch.stack([torch.cos(yaw) * r, torch.sin(yaw) * r, torch.full_like(yaw, self.RING_HALF_H - 0.008)], -1)
-        return top_down_grasp(center, yaw)
+        return ring_wall_grasp(self.ring.pose, self.RING_OUTER, self.RING_INNER, self.RING_HALF_H)
 
     def placement_waypoints(self):
         foot = self._spoke_axis()
