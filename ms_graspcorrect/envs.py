@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import gymnasium as gym
@@ -51,4 +52,8 @@ def make_env(task: str, obs_mode: str = "state", render: bool = False, num_envs:
         render_mode="rgb_array" if render else None,
     )
     options.update(kwargs)
-    return gym.make(task, **options)
+    with warnings.catch_warnings():
+        # gymnasium calls a -v1 id "out of date" once a -v2 is registered; here both are current
+        # (Table 1 stays on the v1 tasks until every v2 exists, docs/tasks.md).
+        warnings.filterwarnings("ignore", message=".*is out of date.*")
+        return gym.make(task, **options)
