@@ -17,7 +17,8 @@ policy commands open jaws to close around a movable object seen between them by 
    stable grasp is (``oracle``: the task's reference grasp, for evaluation, unscored);
 4. **goal image** (:class:`~ms_graspcorrect.goal.GoalComposer`) from both frames and the chosen
    contacts, when asked for;
-5. **execution** (:mod:`.execution`): open, back off, re-approach, close, as joint targets from
+5. **execution** (:mod:`.execution`): open, back off, hold, look again (:mod:`.second_look`: the
+   grasp follows an object that moved since o_t(g)-W), re-approach, close, as joint targets from
    batched IK, sent as actions of the env's control mode over the next steps (the policy's
    actions for that env are ignored until the jaws have closed again), or, with ``blocking``,
    all inside the one ``step`` call that triggered.
