@@ -154,6 +154,3 @@ class InsertPegV2Env(GraspTaskEnv):
         w, x, y, _ = ring.q.unbind(-1)
         upright = 1 - 2 * (x * x + y * y) >= math.cos(math.radians(self.MAX_TILT_DEG))
         return centred & seated & upright
-
-    def _description_fields(self, b: int) -> dict[str, str]:
-        return {"variation": self.VARIATIONS[int(self.variation_index[b])]}

@@ -61,6 +61,7 @@ class GraspChoice:
     policy: dict = field(default_factory=dict)  # the policy grasp's assessment and prior verdict
     chosen: dict = field(default_factory=dict)  # the chosen grasp's assessment, cost, source
     candidates: int = 0
+    frame: ObjectFrame | None = None  # the object's frame the choice was made in
 
 
 def rotate_about_approach(pose: np.ndarray, deg: np.ndarray) -> np.ndarray:
@@ -164,7 +165,7 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
         return GraspChoice(True, f"no-stable-grasp-found (policy grasp: {why})", policy=policy, candidates=n_cands)
     name, pose, cost_, summ = best
     return GraspChoice(False, f"policy grasp {why}", pose=pose, policy=policy,
-                       chosen=dict(summ, source=name, cost=round(cost_, 2)), candidates=n_cands)
+                       chosen=dict(summ, source=name, cost=round(cost_, 2)), candidates=n_cands, frame=frame)
 
 
 def gate_on_frame(frame, target_id: int, robot_ids: np.ndarray, tcp: np.ndarray, half_span: float,

@@ -162,9 +162,11 @@ def _rim_circle(model: ObjectModel, min_points: int = 20, band: float = 0.05, ma
     inside = d <= 1.15 * np.median(d)  # a handle's outline is not the rim
     if inside.sum() >= min_points:
         center, _ = fit(xy[inside])
-        d = np.where(inside, np.linalg.norm(xy - center, axis=1), 0.0)
-    outer = np.percentile(d[d > 0], 85)
-    rim = np.abs(d - outer) <= band * outer
+        d = np.linalg.norm(xy - center, axis=1)
+    else:
+        inside = np.ones(len(xy), bool)
+    outer = np.percentile(d[inside], 85)
+    rim = inside & (np.abs(d - outer) <= band * outer)
     if rim.sum() < min_points:
         return None
     center, d_rim = fit(xy[rim])

@@ -264,6 +264,7 @@ class GraspCorrect(gym.Wrapper):
         self._stage(rec, "perception", t0)
         base_m = base.to_transformation_matrix()[b].cpu().numpy().astype(np.float64)
         stages = dict(frame=frame, pre=pre, view=view, tcp=tcp, tcp_pre=tcp_pre, base_m=base_m, target_id=target_id)
+        frame_pre = None  # the object's frame on o_t(g)-W, when the choice computed it
         if self.route.name == "oracle":  # the evaluation's upper bound: the reference grasp, unscored
             corrected = self._proposal(b, rec, stages)
         elif c.correction == "proposal":  # the first round's behaviour: always the route's grasp
@@ -291,7 +292,7 @@ class GraspCorrect(gym.Wrapper):
             self._stage(rec, "choice", t0 + sum(rec.seconds.get(k, 0.0) for k in ("detection", "goal", "route")))
             if choice.keep:
                 return None
-            corrected = choice.pose
+            corrected, frame_pre = choice.pose, choice.frame
             half = choice.chosen.get("width_mm", 0.0) / 2000  # the pads where they close on the object
             pads = corrected[:3, 3] + np.outer([-1.0, 1.0], corrected[:3, 1]) * half
             rec.contacts = pads.round(5).tolist()
@@ -313,7 +314,8 @@ class GraspCorrect(gym.Wrapper):
                                         c.settle_steps, c.close_steps, c.release_steps)
         self._stage(rec, "plan", t0)
         if c.look_again and self.route.name != "oracle":
-            self._look[b] = dict(at=backed_off, frame=ObjectFrame.from_model(model), whole=model.complete,
+            frame_pre = frame_pre if frame_pre is not None else ObjectFrame.from_model(model)
+            self._look[b] = dict(at=backed_off, frame=frame_pre, whole=model.complete,
                                  corrected=corrected, tcp=tcp, target_id=target_id, grip=grip)
         return plan
 

@@ -17,7 +17,7 @@ from ms_graspcorrect.cameras import capture
 from ms_graspcorrect.detection.geometry import ObjectView
 from ms_graspcorrect.grasp_moment import HAND_CAMERA, robot_segmentation_ids
 
-from .execution import moved_with, object_motion, plan_regrasp
+from .execution import plan_regrasp
 from .grasp_prior import ObjectFrame
 from .stability import ObjectModel
 
@@ -55,3 +55,28 @@ def follow_object(env, ik, config, b: int, look: dict):
         return rec, None, None
     rec["followed"] = True
     return rec, plan, corrected
+
+
+def object_motion(before, after) -> tuple[np.ndarray, float]:
+    """The object's move in the horizontal plane between two of its frames
+    (:class:`~.grasp_prior.ObjectFrame`): (translation of its centre (2,), turn in deg about the
+    vertical, the smallest its symmetry allows; 0 for a round object)."""
+    shift = np.asarray(after.center, dtype=np.float64) - np.asarray(before.center, dtype=np.float64)
+    if before.period_deg is None or after.period_deg is None:
+        return shift, 0.0
+    period = 360.0 if (before.polarity and after.polarity) else min(before.period_deg, after.period_deg)
+    turn = np.degrees(np.arctan2(after.major[1], after.major[0]) - np.arctan2(before.major[1], before.major[0]))
+    return shift, float(np.mod(turn + period / 2, period) - period / 2)
+
+
+def moved_with(pose: np.ndarray, before_center: np.ndarray, shift: np.ndarray, turn_deg_: float) -> np.ndarray:
+    """``pose`` (4, 4) carried along with an object that turned by ``turn_deg_`` about the vertical
+    through ``before_center`` and then shifted by ``shift`` (xy)."""
+    a = np.radians(turn_deg_)
+    rz = np.eye(4)
+    rz[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+    move = np.eye(4)
+    move[:2, 3] = np.asarray(before_center) + np.asarray(shift)
+    back = np.eye(4)
+    back[:2, 3] = -np.asarray(before_center)
+    return move @ rz @ back @ pose

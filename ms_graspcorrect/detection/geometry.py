@@ -42,8 +42,8 @@ class ObjectView:
         """World points (N, 3) of pixels ``uv`` (N, 2) (x, y: column and row indices) at their depth
         (or ``depth``). Pixel (u, v) covers [u, u + 1) x [v, v + 1) in the OpenCV intrinsic's image
         coordinates (SAPIEN's ``intrinsic_cv``), so its centre is at (u + 0.5, v + 0.5): without the
-        half pixel every point was off by about 1-2 mm on the hand camera (measured against the
-        simulator's object poses)."""
+        half pixel every point was off by 1-3 mm (a block's top face 2.4-3.5 mm from its pose on the
+        top camera, ``tests/test_cameras.py``)."""
         uv = np.atleast_2d(uv).astype(np.float64)
         if depth is None:
             depth = self.depth_at(uv)
