@@ -46,8 +46,8 @@ class ExpertPolicy:
 
     @property
     def done(self) -> bool:
-        """The plan has run out and the arm has held its last target for a few steps."""
-        return self.expert._t >= self.expert.horizon + 5
+        """The last grasp's plan has run out and the arm has held its last target for a few steps."""
+        return self.expert.finished and self.expert._t >= self.expert.horizon + 5
 
 
 class CallablePolicy:

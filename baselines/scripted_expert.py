@@ -113,10 +113,25 @@ class ScriptedExpert:
 
     # ------------------------------------------------------------------ planning
     def reset(self, episode_seed: int) -> None:
-        """Plan the episode just reset with ``episode_seed`` (call right after ``env.reset``)."""
+        """Plan the episode just reset with ``episode_seed`` (call right after ``env.reset``).
+
+        A task that needs several grasps (``grasps_needed``, e.g. PlaceCups-v2's 2 or 3 mugs) is
+        planned one grasp at a time: when a grasp's plan has run out, :meth:`act` plans the next
+        from where the scene is then, with noise drawn for that grasp.
+        """
+        self._episode_seed = int(episode_seed)
+        needed = getattr(self.env, "grasps_needed", None)
+        self.num_grasps = int(needed.max()) if needed is not None else 1
+        self.grasp_index = 0
+        self.ik_failed_any = np.zeros(self.env.num_envs, dtype=bool)
+        self._plan_grasp()
+
+    def _plan_grasp(self) -> None:
+        """Plan grasp ``self.grasp_index`` from the present scene (the first keeps the single-grasp
+        noise stream, so single-grasp episodes draw what they always drew)."""
         b = self.env.num_envs
-        rng = np.random.default_rng([self.noise_seed, int(episode_seed)])
-        offset, quat = self.noise.sample(rng, b)
+        key = [self.noise_seed, self._episode_seed] + ([self.grasp_index] if self.grasp_index else [])
+        offset, quat = self.noise.sample(np.random.default_rng(key), b)
         self.noise_offset, self.noise_quat = offset.numpy(), quat.numpy()
         intended = self.spec.reference_grasp()
         noise = Pose.create_from_pq(p=offset.to(intended.device), q=quat.to(intended.device))
@@ -130,7 +145,8 @@ class ScriptedExpert:
             (plan, ik_failed, retry_ends), retry_segments = self._plan_from(retry, noise)
             if ik_failed.sum() < self.ik_failed.sum():
                 self._plan, self.ik_failed, ends, segments = plan, ik_failed, retry_ends, retry_segments
-        self.grasp_step = ends[2]  # first control step with the gripper closing
+        self.ik_failed_any |= self.ik_failed
+        self.grasp_step = ends[2]  # first control step of this grasp's plan with the gripper closing
         #: the plan's keyframes: (TCP pose in the world, steps or None, gripper) per segment, and
         #: the control step at which each segment ends (what a keyframe policy learns from)
         self.segments, self.segment_ends = segments, ends
@@ -163,7 +179,7 @@ class ScriptedExpert:
                 (release, c.settle_steps, CLOSED),
                 (release, c.release_steps, OPEN),
                 (up(release, c.pregrasp_height), None, OPEN),
-                (up(release, c.pregrasp_height), c.settle_steps, OPEN),
+                (up(release, c.pregrasp_height), c.settle_steps + int(getattr(self.spec, "REST_STEPS", 0)), OPEN),
             ]
         else:  # hold the object still at the last waypoint
             segments.append((release, c.settle_steps * 3, CLOSED))
@@ -177,12 +193,21 @@ class ScriptedExpert:
     # ------------------------------------------------------------------ acting
     @property
     def horizon(self) -> int:
+        """Control steps of the present grasp's plan."""
         if self._plan is None:
             raise RuntimeError("call reset(episode_seed) after env.reset before acting")
         return self._plan.shape[0]
 
+    @property
+    def finished(self) -> bool:
+        """Every grasp's plan has run out."""
+        return self.grasp_index == self.num_grasps - 1 and self._t >= self.horizon
+
     def act(self, obs=None) -> torch.Tensor:
         """The next (B, 8) action: 7 joint targets and the gripper command (+1 open, -1 closed)."""
+        if self._t >= self.horizon and self.grasp_index < self.num_grasps - 1:
+            self.grasp_index += 1
+            self._plan_grasp()
         t = min(self._t, self.horizon - 1)
         self._t += 1
         return self._plan[t]
@@ -193,14 +218,16 @@ class ScriptedExpert:
         start = time.perf_counter()
         env.reset(seed=seed)
         self.reset(seed)
-        info = {}
-        for _ in range(self.horizon):
+        info, steps = {}, 0
+        first = (self.grasp_step, self.noise_offset, self.noise_quat)
+        while not self.finished:
             _, _, _, _, info = env.step(self.act())
+            steps += 1
         success = info["success"].cpu().numpy().astype(bool)
         return EpisodeResult(
-            seed=seed, success=success, steps=self.horizon, seconds=time.perf_counter() - start,
-            grasp_step=self.grasp_step, ik_failed=self.ik_failed, noise_offset=self.noise_offset,
-            noise_quat=self.noise_quat, info={k: v.cpu().numpy() for k, v in info.items() if torch.is_tensor(v)},
+            seed=seed, success=success, steps=steps, seconds=time.perf_counter() - start,
+            grasp_step=first[0], ik_failed=self.ik_failed_any, noise_offset=first[1], noise_quat=first[2],
+            info={k: v.cpu().numpy() for k, v in info.items() if torch.is_tensor(v)},
         )
 
 

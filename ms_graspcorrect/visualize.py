@@ -44,17 +44,19 @@ def banner(img: np.ndarray, text: str) -> np.ndarray:
     return np.concatenate([bar, img], 0)
 
 
-def task_figure(task: str, seed: int = 0, noise: GraspNoise | None = None) -> np.ndarray:
+def task_figure(task: str, seed: int = 0, noise: GraspNoise | None = None, final: bool = False,
+                options: dict | None = None) -> np.ndarray:
     """A row of views of ``task``: the scene, the hand camera W steps before the grasp and at
     the grasp, and the fixed top camera at reset (before the arm occludes it) with the grasp
-    target's segmentation mask.
+    target's segmentation mask; with ``final``, also the scene once the expert has finished.
 
-    Runs the scripted expert in a state-only env and renders only these frames.
+    Runs the scripted expert in a state-only env and renders only these frames; ``options``: the
+    reset's (e.g. ``{"variation": "3"}``).
     """
     env = make_env(task, render=True)
     try:
         expert = ScriptedExpert(env, noise=noise)
-        env.reset(seed=seed)
+        env.reset(seed=seed, options=options)
         expert.reset(seed)
         u = env.unwrapped
         target_id = int(u.target_segmentation_id[0]) if hasattr(u, "target_segmentation_id") else None
@@ -77,6 +79,10 @@ def task_figure(task: str, seed: int = 0, noise: GraspNoise | None = None) -> np
         ]
         if "reset" in frames:
             views.append(titled(masked(frames["reset"]["top_camera"]), "top camera at reset + mask"))
+        if final:
+            while not expert.finished:
+                _, _, _, _, info = env.step(expert.act())
+            views.append(titled(env.render()[0].cpu().numpy(), f"the end: success {bool(info['success'][0])}"))
         row = hstack(views)
         desc = u.task_description[0] if hasattr(u, "task_description") else task
         return banner(row, f'{task}  seed {seed}:  "{desc}"')

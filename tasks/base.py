@@ -156,6 +156,11 @@ class GraspTaskEnv(BaseEnv):
     VARIATIONS: ClassVar[tuple[str, ...]] = ()
     #: RLBench-style instruction templates, formatted with ``variation=...`` and task fields.
     DESCRIPTIONS: ClassVar[tuple[str, ...]] = ()
+    #: Control steps a policy should wait after a release for the placed object to come to rest
+    #: (a mug swinging on a spoke is not static yet).
+    REST_STEPS: ClassVar[int] = 0
+    #: The most pick-and-place grasps an episode needs (a task of several says ``grasps_needed``).
+    MAX_GRASPS: ClassVar[int] = 1
     RESET_OPTIONS: ClassVar[frozenset[str]] = frozenset({"env_idx", "reconfigure", "variation"})
 
     def __init__(self, *args, robot_uids="panda_wristcam", robot_init_qpos_noise=0.02, camera_size=128, **kwargs):

@@ -75,25 +75,37 @@ def tube_wall_boxes(outer_radius: float, wall: float, z0: float, z1: float, segm
     return out
 
 
+def mug_handle_boxes(outer_radius: float, z_low: float, z_high: float, opening: float, t: float = 0.004) -> list[Box]:
+    """A closed handle loop on a cup's +x side: an outer bar and two arms back to the wall.
+
+    The opening, in the cup's xz plane, spans ``outer_radius .. outer_radius + opening`` across
+    and ``z_low + t .. z_high - t`` up; the bars are ``2 t`` thick.
+    """
+    arm = (opening + t) / 2
+    return [
+        Box((outer_radius + opening + t, 0.0, (z_low + z_high) / 2), (t, t, (z_high - z_low) / 2)),
+        Box((outer_radius + arm, 0.0, z_high), (arm, t, t)),
+        Box((outer_radius + arm, 0.0, z_low), (arm, t, t)),
+    ]
+
+
 def build_cup(scene, name: str, outer_radius: float, height: float, color, wall: float = 0.004,
-              bottom: float = 0.006, handle: bool = False, body_type: str = "dynamic",
+              bottom: float = 0.006, handle: bool | Sequence[Box] = False, body_type: str = "dynamic",
               density: float = 600.0, scene_idxs=None):
-    """An open cup standing on its base at z=0 of its frame (optionally a mug with a handle)."""
+    """An open cup standing on its base at z=0 of its frame (optionally a mug with a handle).
+
+    ``handle=True`` gives a small loop over the upper 40% of the cup (an obstacle for the gripper:
+    its 8 mm opening takes nothing); a list of boxes (:func:`mug_handle_boxes`) gives that handle.
+    """
     builder = scene.create_actor_builder()
     add_upright_cylinder(builder, outer_radius, bottom / 2, bottom / 2, color, density)
     for pose, half in tube_wall_boxes(outer_radius, wall, bottom, height):
         builder.add_box_collision(pose=pose, half_size=list(half), density=density)
         builder.add_box_visual(pose=pose, half_size=list(half), material=material(color))
+    if handle is True:
+        handle = mug_handle_boxes(outer_radius, height * 0.5, height * 0.9, opening=0.008)
     if handle:
-        # A flat loop on the +x side over the upper 40% of the cup (clear of rims it is set in),
-        # collision included so the gripper must avoid it.
-        t = 0.004
-        loop = [
-            Box((outer_radius + 0.012, 0.0, height * 0.7), (t, t, height * 0.2)),
-            Box((outer_radius + 0.006, 0.0, height * 0.9), (0.006, t, t)),
-            Box((outer_radius + 0.006, 0.0, height * 0.5), (0.006, t, t)),
-        ]
-        add_boxes(builder, loop, color, density)
+        add_boxes(builder, handle, color, density)
     builder.initial_pose = sapien.Pose(p=[0, 0, 2.0])
     if scene_idxs is not None:
         builder.set_scene_idxs(scene_idxs)

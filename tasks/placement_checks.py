@@ -44,10 +44,27 @@ def drop_ring_on_spoke(env, turn_deg: float = 0.0, offset=(0.0, 0.0), height: fl
         t = math.radians(tilt_deg) / 2
         tilt = torch.tensor([[math.cos(t), math.sin(t), 0.0, 0.0]], device=u.device).expand(u.num_envs, 4)
         q = _quat_mul(q, tilt)
-    u.ring.set_pose(Pose.create_from_pq(p=p, q=q))
-    u.ring.set_linear_velocity(torch.zeros(u.num_envs, 3))
-    u.ring.set_angular_velocity(torch.zeros(u.num_envs, 3))
+    _set_still(u.ring, Pose.create_from_pq(p=p, q=q))
     return settle(env, steps)
+
+
+def hang_mug(env, mug: int, spoke: int, across: float = 0.0, turn_deg: float = 0.0, steps: int = 80) -> dict:
+    """PlaceCups-v2: set mug ``mug`` with its handle on spoke ``spoke`` as the expert releases it,
+    moved ``across`` m along its own x (toward its handle) and turned ``turn_deg`` about the
+    vertical, let it go, and step; the last ``info``."""
+    u = env.unwrapped
+    k = torch.full((u.num_envs,), spoke, dtype=torch.long, device=u.device)
+    pose = u.mug_on_spoke(k, u.HANG_AT, drop=0.012, reference_yaw=quat_yaw(u.mugs[mug].pose.q))
+    yaw = quat_yaw(pose.q)
+    p = pose.p + across * torch.stack([torch.cos(yaw), torch.sin(yaw), torch.zeros_like(yaw)], -1)
+    _set_still(u.mugs[mug], Pose.create_from_pq(p=p, q=yaw_quat(yaw + math.radians(turn_deg))))
+    return settle(env, steps)
+
+
+def _set_still(actor, pose: Pose) -> None:
+    actor.set_pose(pose)
+    actor.set_linear_velocity(torch.zeros(pose.p.shape[0], 3))
+    actor.set_angular_velocity(torch.zeros(pose.p.shape[0], 3))
 
 
 def _quat_mul(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:

@@ -50,7 +50,7 @@ def run(argv: list[str] | None = None) -> dict:
     results = expert_eval.run(jobs, args.out, progress=not args.quiet)
     summary = expert_eval.summarize(results)
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
-    table = expert_eval.markdown_table(summary)
+    table = expert_eval.markdown_table(summary) + "\n\n" + expert_eval.failure_table(results)
     (args.out / "summary.md").write_text(table + "\n")
     print(table)
     return summary

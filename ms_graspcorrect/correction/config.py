@@ -74,7 +74,10 @@ class CorrectionConfig:
         max_records: how many of the latest records the hook keeps in ``records`` (a bounded
             deque: older ones are dropped; they are in corrections.jsonl when ``log_dir`` is
             set). ``None`` keeps every record of the wrapper's life; 0 keeps none.
-        max_corrections: per env and episode.
+        max_corrections: how many grasps per env and episode the hook handles, one correction at
+            most each (it re-arms when the jaws open again). ``None`` (default): as many as the
+            task has grasps (its ``grasps_needed`` at reset, e.g. PlaceCups-v2's 1-3 mugs; 1 for
+            a single-grasp task).
         log_dir: write corrections.jsonl and the stage images here.
         rerun_path: also write a rerun recording (.rrd) here.
     """
@@ -108,7 +111,7 @@ class CorrectionConfig:
     keep_images: bool = False
     keep_from_grasp_frame: bool = False
     max_records: int | None = 100
-    max_corrections: int = 1
+    max_corrections: int | None = None
     log_dir: str | None = None
     rerun_path: str | None = None
 
@@ -121,6 +124,8 @@ class CorrectionConfig:
             raise ValueError(f"detect must be 'auto', 'always' or 'never'; got {self.detect!r}")
         if self.correction not in CORRECTIONS:
             raise ValueError(f"correction must be one of {', '.join(CORRECTIONS)}; got {self.correction!r}")
+        if self.max_corrections is not None and self.max_corrections < 0:
+            raise ValueError(f"max_corrections must be >= 0 or None; got {self.max_corrections}")
         if self.max_shift <= 0 or self.max_turn_deg <= 0 or self.stage_budget_s <= 0:
             raise ValueError("max_shift, max_turn_deg and stage_budget_s must be > 0")
         if not (0 <= self.min_shift < self.max_shift and 0 <= self.min_turn_deg < self.max_turn_deg):

@@ -57,7 +57,7 @@ from .second_look import follow_object
 from .snapshots import SnapshotRing
 from .stability import ObjectModel
 from .target import grasp_target, task_id
-from .trigger import GraspTrigger, TriggerConfig
+from .trigger import GraspTrigger, TriggerConfig, grasp_limit
 
 class GraspCorrect(gym.Wrapper):
     """Wrap a ManiSkill Panda env (panda_wristcam, any obs mode) so that its policy's grasps are
@@ -104,7 +104,8 @@ class GraspCorrect(gym.Wrapper):
         b = self.env.unwrapped.num_envs
         self.snapshots.clear()
         self._t = 0
-        self._count = np.zeros(b, int)
+        self._count = np.zeros(b, int)  # grasps handled this episode
+        self._limit = grasp_limit(self.env.unwrapped, self.config.max_corrections)
         self._queue: list[torch.Tensor | None] = [None] * b
         self._queue_pos = np.zeros(b, int)
         self._active: list[CorrectionRecord | None] = [None] * b
@@ -162,15 +163,15 @@ class GraspCorrect(gym.Wrapper):
         opening = a[:, -1] >= self.config.close_below
         self._last_open = torch.where(opening.cpu(), a[:, -1].cpu(), self._last_open)
         events = []
-        armed = ~self.correcting & (self._count < self.config.max_corrections)
+        armed = ~self.correcting & (self._count < self._limit)
         closing = self.trigger.closing_open_jaws(self.env, a) & armed
         if closing.any():
             frame = capture(self.env, [HAND_CAMERA])[HAND_CAMERA]
             for b in np.nonzero(closing)[0]:
                 between = self.trigger.between_jaws(self.env, frame, int(b))
                 if between:
-                    self._count[b] += 1
                     events.append(self._start(int(b), a, frame[int(b)], between))
+                    self._count[b] += 1
         if self.correcting.any():
             a = self._queued_actions(a)
         obs, reward, terminated, truncated, info = self.env.step(a.to(u.device))
@@ -208,7 +209,7 @@ class GraspCorrect(gym.Wrapper):
 
     # ------------------------------------------------------------------ correction
     def _start(self, b: int, action: torch.Tensor, frame, between: dict) -> CorrectionRecord:
-        rec = CorrectionRecord(env=b, episode=self._episode, step=self._t, route=self.route.name)
+        rec = CorrectionRecord(env=b, episode=self._episode, step=self._t, route=self.route.name, grasp=int(self._count[b]))
         t_all = time.perf_counter()
         error = None
         try:

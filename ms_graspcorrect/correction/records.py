@@ -20,6 +20,7 @@ class CorrectionRecord:
     episode: int
     step: int
     route: str
+    grasp: int = 0  # which of the episode's grasps (0: the first)
     outcome: str = "pending"  # corrected | kept-policy-grasp | interrupted | error | pending
     reason: str = ""
     seconds: dict = field(default_factory=dict)

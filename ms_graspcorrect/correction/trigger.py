@@ -10,6 +10,9 @@ present span along the closing axis, from a little above the pads to the fingert
 Nothing here reads an object's pose from the simulator: which segmentation ids are movable comes
 from the scene's structure (its dynamic actors), the rest from the camera, the TCP link and the
 finger joints. The camera is rendered only at steps whose action closes open jaws.
+
+A task of several grasps (PlaceCups-v2's mugs) triggers once per grasp: the jaws must open again
+before the next closing counts, and :func:`grasp_limit` says how many grasps an episode has.
 """
 
 from __future__ import annotations
@@ -71,3 +74,12 @@ class GraspTrigger:
                   & (q[:, 2] >= -c.above) & (q[:, 2] <= c.below))
         ids, counts = np.unique(seg[ys[inside], xs[inside]], return_counts=True)
         return {int(i): int(n) for i, n in zip(ids, counts) if n >= c.min_pixels}
+
+
+def grasp_limit(u, max_corrections: int | None) -> np.ndarray:
+    """(B,) how many grasps of the episode just reset the hook handles (``max_corrections``, or
+    with ``None`` the task's ``grasps_needed``; 1 where a task does not say)."""
+    if max_corrections is not None:
+        return np.full(u.num_envs, int(max_corrections))
+    needed = getattr(u, "grasps_needed", None)
+    return np.ones(u.num_envs, int) if needed is None else np.maximum(needed.cpu().numpy().astype(int), 1)

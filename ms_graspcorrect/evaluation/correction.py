@@ -92,14 +92,23 @@ def hook_for(env, condition: str, checkpoint: str | None = None, log_dir: str | 
     return GraspCorrect(env, cfg, detector=detector)
 
 
+def episode_steps(task: str) -> int:
+    """Control steps an episode of ``task`` may run: :data:`MAX_STEPS`, or the task's registered
+    limit where that is longer (a task of several grasps, like PlaceCups-v2's three mugs)."""
+    import gymnasium as gym
+
+    return max(MAX_STEPS, int(gym.spec(task).max_episode_steps or 0))
+
+
 def run_episode(env, hook: GraspCorrect | None, policy, seed: int, max_steps: int = MAX_STEPS,
-                frames: list | None = None, fresh_scene: bool = False) -> dict:
+                frames: list | None = None, fresh_scene: bool = False, options: dict | None = None) -> dict:
     """One episode: ``max_steps`` steps, or fewer if the policy says it is ``done``. Returns its row
     (success at the last step, and the correction if any). ``fresh_scene``: rebuild the scene at
     the reset (ManiSkill's ``reconfigure``), so that no PhysX state carries over from the episodes
-    before it."""
+    before it; ``options``: more reset options (e.g. ``variation``)."""
     e = hook if hook is not None else env
-    obs, _ = e.reset(seed=seed, options=dict(reconfigure=True) if fresh_scene else None)
+    options = dict(options or {}, **(dict(reconfigure=True) if fresh_scene else {}))
+    obs, _ = e.reset(seed=seed, options=options or None)
     policy.reset(seed)
     records, info, a = [], {}, None
     blocking = hook is not None and hook.config.blocking
@@ -125,6 +134,9 @@ def run_episode(env, hook: GraspCorrect | None, policy, seed: int, max_steps: in
         if r.get("detection_backend"):
             row.update(detection_backend=r["detection_backend"], detection_fallback=r.get("detection_fallback"),
                        vlm_errors=r.get("vlm_errors"))
+        # Every grasp's verdict, in order (a task of several grasps has one record per grasp).
+        row["grasps"] = [dict(grasp=g.get("grasp", 0), step=g["step"], outcome=g["outcome"], reason=g["reason"],
+                              shift_mm=g["shift_mm"], turn_deg=g["turn_deg"]) for g in final]
     elif hook is not None:
         row.update(outcome="interrupted" if records else "not-triggered")
     return row
@@ -174,13 +186,14 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
             if task not in envs:
                 for env in envs.values():
                     env.close()
-                envs, hooks, pols = {task: make_env(task, max_episode_steps=MAX_STEPS, control_mode=control_mode)}, {}, {}
+                envs, hooks, pols = {task: make_env(task, max_episode_steps=episode_steps(task), control_mode=control_mode)}, {}, {}
             env = envs[task]
             if cond not in hooks:
                 hooks[cond] = hook_for(env, cond, checkpoint, blocking=blocking, selector=selector)
             if pol not in pols:
                 pols[pol] = load_policy(pol, env, task, policy_dir)
-            row = run_episode(env, hooks[cond], pols[pol], seed=1000 * s + i, fresh_scene=fresh_scene)
+            row = run_episode(env, hooks[cond], pols[pol], seed=1000 * s + i, max_steps=episode_steps(task),
+                              fresh_scene=fresh_scene)
             append_row(f, dict(task=task, policy=pol, condition=cond, seed_set=s, episode=i, mode=mode,
                                run=hashes[(task, pol, cond)], **row))
     # Rows of other runs sharing the file (more episodes, other tasks, another identity) stay out;
@@ -227,6 +240,26 @@ def transitions_table(trans: dict) -> str:
         t, p, c = key.split("|")
         v = trans[key]
         lines.append(f"| {t} | {p} | {c} | {v['F->S']} | {v['S->F']} | {v['S->S']} | {v['F->F']} |")
+    return "\n".join(lines)
+
+
+def grasp_counts(rows: list[dict]) -> dict:
+    """Per (task, policy, condition) and grasp index (0: the episode's first): how many grasps the
+    hook saw, and how many it corrected."""
+    out: dict = defaultdict(lambda: defaultdict(lambda: {"seen": 0, "corrected": 0}))
+    for r in rows:
+        for g in r.get("grasps", []):
+            cell = out["|".join((r["task"], r["policy"], r["condition"]))][int(g["grasp"])]
+            cell["seen"] += 1
+            cell["corrected"] += g["outcome"] == "corrected"
+    return {k: dict(sorted(v.items())) for k, v in out.items()}
+
+
+def grasp_counts_table(counts: dict) -> str:
+    lines = ["| task | policy | condition | corrected / seen, per grasp (1st, 2nd, ...) |", "|---|---|---|---|"]
+    for key in sorted(counts, key=lambda k: (_task_order(k.split("|")[0]), k)):
+        t, p, c = key.split("|")
+        lines.append(f"| {t} | {p} | {c} | " + ", ".join(f"{v['corrected']}/{v['seen']}" for v in counts[key].values()) + " |")
     return "\n".join(lines)
 
 
@@ -283,6 +316,10 @@ def write_summary(rows: list[dict], out: Path, conditions=CONDITIONS) -> str:
     trans = transitions(rows)
     (out / "transitions.json").write_text(json.dumps(trans, indent=1))
     table = table_1(summary, conds) + "\n\nPer episode, against the same episode without the hook:\n\n" + transitions_table(trans)
+    counts = grasp_counts(rows)
+    if counts:
+        (out / "grasps.json").write_text(json.dumps(counts, indent=1))
+        table += "\n\nThe hook's verdicts per grasp of the episode:\n\n" + grasp_counts_table(counts)
     (out / "summary.md").write_text(table + "\n")
     return table
 

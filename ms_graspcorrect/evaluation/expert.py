@@ -57,11 +57,50 @@ def run(jobs_: Sequence[Job], out_dir: Path, progress: bool = True) -> list[dict
             r = experts[key].run_episode(job.seed)
             row = dict(task=job.task, noise_scale=job.noise_scale, seed=job.seed, success=bool(r.success[0]),
                        seconds=round(r.seconds, 4), steps=r.steps, ik_failed=bool(r.ik_failed[0]),
-                       noise_offset=[round(float(x), 5) for x in r.noise_offset[0]])
+                       noise_offset=[round(float(x), 5) for x in r.noise_offset[0]],
+                       **{k: _scalar(r.info[k][0]) for k in END_STATE if k in r.info})
+            row["cause"] = failure_cause(row)
             append_row(f, row)
     for env in envs.values():
         env.close()
     return read_results(path)
+
+
+#: The episode's last ``info`` fields a row keeps (what the failure causes are read from).
+END_STATE = ("is_placed", "is_grasped", "is_static", "mugs_hanging")
+
+
+def _scalar(v):
+    return v.item() if hasattr(v, "item") else v
+
+
+def failure_cause(row: dict) -> str | None:
+    """Why an episode failed, from its last state: ``None`` for a success, else the first of
+    ``ik`` (a plan's IK did not converge), ``held`` (the object still grasped), ``not placed``
+    (released away from its place; PlaceCups-v2 says how many mugs hung), ``moving`` (placed
+    but not at rest)."""
+    if row["success"]:
+        return None
+    if row.get("ik_failed"):
+        return "ik"
+    if row.get("is_grasped"):
+        return "held"
+    if not row.get("is_placed", False):
+        return f"not placed ({row['mugs_hanging']} hung)" if "mugs_hanging" in row else "not placed"
+    return "moving"
+
+
+def failure_table(results: Sequence[dict]) -> str:
+    """Markdown: failures per task and noise level by cause (rows written before causes were
+    recorded count as ``unrecorded``)."""
+    groups = defaultdict(lambda: defaultdict(int))
+    for r in results:
+        if not r["success"]:
+            groups[(r["task"], float(r["noise_scale"]))][r.get("cause") or "unrecorded"] += 1
+    lines = ["| task | noise | failures by cause |", "|---|---|---|"]
+    for (task, scale), causes in sorted(groups.items()):
+        lines.append(f"| {task} | x{scale:g} | " + ", ".join(f"{c}: {n}" for c, n in sorted(causes.items())) + " |")
+    return "\n".join(lines)
 
 
 def summarize(results: Sequence[dict]) -> dict:

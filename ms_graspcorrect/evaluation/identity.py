@@ -25,6 +25,16 @@ from ms_graspcorrect.correction.grasp_prior import resolve_prior
 from ms_graspcorrect.run_identity import RunMismatch, bytes_digest, differences, file_digest, package_version, write_new
 
 
+def task_grasps(task: str) -> int:
+    """The most grasps an episode of ``task`` needs (its env class's ``MAX_GRASPS``; 1 if unset)."""
+    from mani_skill.utils.registration import REGISTERED_ENVS
+
+    import ms_graspcorrect  # noqa: F401  (registers this package's tasks)
+
+    entry = REGISTERED_ENVS.get(task)
+    return int(getattr(entry.cls, "MAX_GRASPS", 1)) if entry is not None else 1
+
+
 def job_identity(task: str, policy: str, condition: str, control_mode: str, policy_dir: str | Path,
                  checkpoint: str | None = None, blocking: bool = False, vlm: str | None = None) -> dict:
     """The identity of a (task, policy, condition) job (see the module docstring)."""
@@ -45,6 +55,8 @@ def job_identity(task: str, policy: str, condition: str, control_mode: str, poli
         if cfg.checkpoint:
             hook["checkpoint"] = file_digest(cfg.checkpoint)
         hook["vlm"] = vlm  # the selector's name (model @ URL), never its key
+        if hook["max_corrections"] is None:  # the effective limit: a single-grasp task's stays 1
+            hook["max_corrections"] = 1 if task_grasps(task) == 1 else f"the task's grasps (up to {task_grasps(task)})"
         ident["hook"] = hook
     return ident
 

@@ -253,3 +253,24 @@ def test_the_correction_follows_an_object_that_moved_before_the_regrasp():
     assert done["corrected_tcp"] == start["corrected_tcp"]
     assert np.linalg.norm(end[:3, 3] - np.asarray(start["corrected_tcp"])[:3, 3]) < 0.01
     env.close()
+
+
+def test_the_hook_rearms_for_each_grasp_of_a_multi_grasp_task():
+    """PlaceCups-v2 with 2 mugs: the noisy expert grasps twice and the hook sees both grasps (one
+    record each, grasp 0 then 1, in the evaluation's row); max_corrections=1 would see only the
+    first."""
+    from ms_graspcorrect.baselines.policies import load_policy
+    from ms_graspcorrect.correction.trigger import grasp_limit
+    from ms_graspcorrect.evaluation.correction import run_episode
+
+    env = make_env("PlaceCups-v2", max_episode_steps=600)
+    try:
+        env.reset(seed=2, options=dict(variation="2"))
+        assert grasp_limit(env.unwrapped, None).tolist() == [2] and grasp_limit(env.unwrapped, 1).tolist() == [1]
+        hooked = GraspCorrect(env, CorrectionConfig(compose_goal=False, route="oracle"))
+        row = run_episode(env, hooked, load_policy("expert", env, "PlaceCups-v2"), seed=2, max_steps=600,
+                          options=dict(variation="2"))
+        assert [g["grasp"] for g in row["grasps"]] == [0, 1], row
+        assert row["grasps"][0]["step"] < row["grasps"][1]["step"]
+    finally:
+        env.close()
