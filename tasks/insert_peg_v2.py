@@ -21,17 +21,8 @@ from mani_skill.utils.structs.pose import Pose
 
 from . import builders
 from .base import GraspTaskEnv, nearest_symmetric_yaw, place_fixture, quat_yaw, rotate_z, yaw_quat
+from .colors import RLBENCH_COLORS, other_colours, paint
 from .insert_peg import ring_wall_grasp
-
-#: RLBench's 20 colours (``rlbench/const.py``: ``colors``), in its order.
-RLBENCH_COLORS = {
-    "red": (1.0, 0.0, 0.0), "maroon": (0.5, 0.0, 0.0), "lime": (0.0, 1.0, 0.0), "green": (0.0, 0.5, 0.0),
-    "blue": (0.0, 0.0, 1.0), "navy": (0.0, 0.0, 0.5), "yellow": (1.0, 1.0, 0.0), "cyan": (0.0, 1.0, 1.0),
-    "magenta": (1.0, 0.0, 1.0), "silver": (0.75, 0.75, 0.75), "gray": (0.5, 0.5, 0.5), "orange": (1.0, 0.5, 0.0),
-    "olive": (0.5, 0.5, 0.0), "purple": (0.5, 0.0, 0.5), "teal": (0.0, 0.5, 0.5), "azure": (0.0, 0.5, 1.0),
-    "violet": (0.5, 0.0, 1.0), "rose": (1.0, 0.0, 0.5), "black": (0.0, 0.0, 0.0), "white": (1.0, 1.0, 1.0),
-}
-
 
 @register_env("InsertPeg-v2", max_episode_steps=250)
 class InsertPegV2Env(GraspTaskEnv):
@@ -108,14 +99,10 @@ class InsertPegV2Env(GraspTaskEnv):
         names = list(RLBENCH_COLORS)
         for i in env_idx.tolist():
             target = int(self.variation_index[i])
-            others = [c for c in torch.randperm(len(names)).tolist() if c != target][:2]
-            colours = others[:]
+            colours = other_colours(target, 2)
             colours.insert(int(self.target_slot[i]), target)
             for k, spoke in enumerate(self.spokes):
-                entity = spoke._objs[i] if len(spoke._objs) > 1 else spoke._objs[0]
-                body = entity.find_component_by_type(sapien.render.RenderBodyComponent)
-                for shape in body.render_shapes:
-                    shape.material.set_base_color([*RLBENCH_COLORS[names[colours[k]]], 1.0])
+                paint(spoke, i, RLBENCH_COLORS[names[colours[k]]])
 
     def _target_actors(self):
         return [self.ring], torch.zeros(self.num_envs, dtype=torch.long, device=self.device)

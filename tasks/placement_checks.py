@@ -61,6 +61,22 @@ def hang_mug(env, mug: int, spoke: int, across: float = 0.0, turn_deg: float = 0
     return settle(env, steps)
 
 
+def stack_blocks(env, offsets, steps: int = 60) -> dict:
+    """StackBlocks-v2: set the first ``len(offsets)`` target-colour blocks one on another on the
+    zone's centre, each shifted ``offsets[k]`` m (along the zone's x) from the one below (the first
+    from the zone's centre), 1 mm apart, and step; the last ``info``."""
+    u = env.unwrapped
+    zone = u.zone.pose
+    x = 0.0
+    for k, dx in enumerate(offsets):
+        x += dx
+        local = torch.tensor([[x, 0.0, 0.0]], device=u.device).expand(u.num_envs, 3)
+        p = zone.p + rotate_z(local, quat_yaw(zone.q))
+        p[:, 2] = u.HALF + k * (2 * u.HALF + 0.001)
+        _set_still(u.targets[k], Pose.create_from_pq(p=p, q=zone.q))
+    return settle(env, steps)
+
+
 def _set_still(actor, pose: Pose) -> None:
     actor.set_pose(pose)
     actor.set_linear_velocity(torch.zeros(pose.p.shape[0], 3))

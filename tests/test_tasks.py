@@ -70,7 +70,8 @@ def test_variation_option_selects_target(task, state_env):
     for name in u.VARIATIONS:
         env.reset(seed=0, options={"variation": name})
         assert u.VARIATIONS[int(u.variation_index[0])] == name
-        assert name in u.task_description[0]
+        # A compound variation ("red-3": colour and count) names each part.
+        assert all(part in u.task_description[0] for part in name.split("-"))
 
 
 @pytest.mark.parametrize("task", TASK_IDS + V2_TASK_IDS)

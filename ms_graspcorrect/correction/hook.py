@@ -105,6 +105,7 @@ class GraspCorrect(gym.Wrapper):
         self.snapshots.clear()
         self._t = 0
         self._count = np.zeros(b, int)  # grasps handled this episode
+        self._released = np.ones(b, bool)  # the jaws were commanded open since the last grasp moment
         self._limit = grasp_limit(self.env.unwrapped, self.config.max_corrections)
         self._queue: list[torch.Tensor | None] = [None] * b
         self._queue_pos = np.zeros(b, int)
@@ -162,8 +163,11 @@ class GraspCorrect(gym.Wrapper):
         self.snapshots.take()
         opening = a[:, -1] >= self.config.close_below
         self._last_open = torch.where(opening.cpu(), a[:, -1].cpu(), self._last_open)
+        self._released |= opening.cpu().numpy()
         events = []
-        armed = ~self.correcting & (self._count < self._limit)
+        # One grasp moment per grasp: a grasp kept closes over several steps with the jaws still
+        # open, so the hook re-arms only once the policy has commanded them open again.
+        armed = ~self.correcting & (self._count < self._limit) & self._released
         closing = self.trigger.closing_open_jaws(self.env, a) & armed
         if closing.any():
             frame = capture(self.env, [HAND_CAMERA])[HAND_CAMERA]
@@ -172,6 +176,7 @@ class GraspCorrect(gym.Wrapper):
                 if between:
                     events.append(self._start(int(b), a, frame[int(b)], between))
                     self._count[b] += 1
+                    self._released[b] = False
         if self.correcting.any():
             a = self._queued_actions(a)
         obs, reward, terminated, truncated, info = self.env.step(a.to(u.device))

@@ -67,7 +67,11 @@ def run(jobs_: Sequence[Job], out_dir: Path, progress: bool = True) -> list[dict
 
 
 #: The episode's last ``info`` fields a row keeps (what the failure causes are read from).
-END_STATE = ("is_placed", "is_grasped", "is_static", "mugs_hanging")
+END_STATE = ("is_placed", "is_grasped", "is_static", "mugs_hanging", "blocks_stacked")
+
+
+#: A task of several grasps says how far it got: its info field and the word for it.
+PROGRESS = {"mugs_hanging": "hung", "blocks_stacked": "stacked"}
 
 
 def _scalar(v):
@@ -77,7 +81,7 @@ def _scalar(v):
 def failure_cause(row: dict) -> str | None:
     """Why an episode failed, from its last state: ``None`` for a success, else the first of
     ``ik`` (a plan's IK did not converge), ``held`` (the object still grasped), ``not placed``
-    (released away from its place; PlaceCups-v2 says how many mugs hung), ``moving`` (placed
+    (released away from its place; a task of several grasps says how far it got), ``moving`` (placed
     but not at rest)."""
     if row["success"]:
         return None
@@ -86,7 +90,8 @@ def failure_cause(row: dict) -> str | None:
     if row.get("is_grasped"):
         return "held"
     if not row.get("is_placed", False):
-        return f"not placed ({row['mugs_hanging']} hung)" if "mugs_hanging" in row else "not placed"
+        done = [f"{row[k]} {word}" for k, word in PROGRESS.items() if k in row]
+        return f"not placed ({', '.join(done)})" if done else "not placed"
     return "moving"
 
 

@@ -274,3 +274,16 @@ def test_the_hook_rearms_for_each_grasp_of_a_multi_grasp_task():
         assert row["grasps"][0]["step"] < row["grasps"][1]["step"]
     finally:
         env.close()
+
+
+def test_a_kept_grasp_is_one_grasp_moment_even_when_more_are_allowed():
+    """The jaws close over several steps after the gate keeps a grasp; the hook must not see a new
+    grasp moment at each of them (it re-arms only once the policy commands the jaws open)."""
+    env = make_env("StackCube-v1", max_episode_steps=400)
+    try:
+        hooked = GraspCorrect(env, CorrectionConfig(compose_goal=False, max_corrections=3))
+        records, _, _ = run(env, hooked, seed=0, noise=GraspNoise.none())
+        final = [r for r in records if r["outcome"] != "pending"]
+        assert [(r["grasp"], r["outcome"]) for r in final] == [(0, "kept-policy-grasp")], final
+    finally:
+        env.close()
