@@ -12,8 +12,15 @@ from ms_graspcorrect.tasks import TASK_IDS, V2_TASK_IDS
 
 #: Stock ManiSkill tasks the experts (and later the hook) support.
 STOCK_TASK_IDS = ("StackCube-v1", "PegInsertionSide-v1", "PickCube-v1", "PlugCharger-v1")
-#: Long enough for every expert plan (they take 90-130 control steps).
-EXPERT_MAX_STEPS = 300
+#: Control steps an episode runs at least (a single-grasp expert plan takes 90-250).
+MAX_STEPS = 300
+
+
+def episode_steps(task: str) -> int:
+    """Control steps an episode of ``task`` may run: :data:`MAX_STEPS`, or the task's registered
+    limit where that is longer (a task of several grasps, like PlaceCups-v2's three mugs)."""
+    return max(MAX_STEPS, int(gym.spec(task).max_episode_steps or 0))
+
 
 
 def prepare_runtime() -> None:
@@ -48,7 +55,7 @@ def make_env(task: str, obs_mode: str = "state", render: bool = False, num_envs:
         robot_uids="panda_wristcam",
         sim_backend="cpu" if num_envs == 1 else kwargs.pop("sim_backend", "cpu"),
         num_envs=num_envs,
-        max_episode_steps=EXPERT_MAX_STEPS,
+        max_episode_steps=episode_steps(task),
         render_mode="rgb_array" if render else None,
     )
     options.update(kwargs)

@@ -112,6 +112,39 @@ def build_cup(scene, name: str, outer_radius: float, height: float, color, wall:
     return _build(builder, name, body_type)
 
 
+def tapered_cup_wall(bottom_radius: float, top_radius: float, wall: float, z0: float, z1: float,
+                     segments: int = 16) -> list[tuple[sapien.Pose, tuple]]:
+    """Tilted box segments of a conical cup wall whose outer surface widens from ``bottom_radius``
+    at ``z0`` to ``top_radius`` at ``z1`` (identical cups nest: one sits inside another, held by
+    its base on the lower one's wall). Returns (pose, half_size) pairs; the segments overlap at
+    the top's inner surface, so no gap opens anywhere."""
+    tilt = math.atan2(top_radius - bottom_radius, z1 - z0)
+    half_len = math.hypot(top_radius - bottom_radius, z1 - z0) / 2
+    r_mid = (bottom_radius + top_radius) / 2 - wall / (2 * math.cos(tilt))
+    half_t = top_radius * math.tan(math.pi / segments)
+    qy = (math.cos(tilt / 2), 0.0, math.sin(tilt / 2), 0.0)  # the segment's top outward
+    out = []
+    for k in range(segments):
+        a = 2 * math.pi * k / segments
+        qz = (math.cos(a / 2), 0.0, 0.0, math.sin(a / 2))
+        q = [qz[0] * qy[0], -qz[3] * qy[2], qz[0] * qy[2], qz[3] * qy[0]]  # qz * qy
+        out.append((sapien.Pose(p=[r_mid * math.cos(a), r_mid * math.sin(a), (z0 + z1) / 2], q=q),
+                    (wall / 2, half_t, half_len)))
+    return out
+
+
+def build_tapered_cup(scene, name: str, bottom_radius: float, top_radius: float, height: float, color,
+                      wall: float = 0.004, bottom: float = 0.005, density: float = 500.0):
+    """A conical cup standing on its base at z=0 of its frame (:func:`tapered_cup_wall`)."""
+    builder = scene.create_actor_builder()
+    add_upright_cylinder(builder, bottom_radius, bottom / 2, bottom / 2, color, density)
+    for pose, half in tapered_cup_wall(bottom_radius, top_radius, wall, bottom, height):
+        builder.add_box_collision(pose=pose, half_size=list(half), density=density)
+        builder.add_box_visual(pose=pose, half_size=list(half), material=material(color))
+    builder.initial_pose = sapien.Pose(p=[0, 0, 2.0])
+    return _build(builder, name, "dynamic")
+
+
 def build_from_boxes(scene, name: str, boxes: Sequence[Box], color, body_type: str = "kinematic",
                      density: float = 1000.0, park_at=(0.0, 2.0, 0.0)):
     """One actor made of ``boxes`` (a fixture by default: kinematic, so it can be moved per episode).

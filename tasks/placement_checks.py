@@ -77,6 +77,21 @@ def stack_blocks(env, offsets, steps: int = 60) -> dict:
     return settle(env, steps)
 
 
+def drop_cup_in_target(env, k: int, offset=(0.0, 0.0), height: float = 0.01, steps: int = 40) -> dict:
+    """StackCups-v2: set the ``k``-th other cup (0 or 1) over the target cup, its axis ``offset``
+    (m, world xy) from the target's and its base ``height`` over where it would rest as the
+    ``k + 1``-th cup in, let it go, and step; the last ``info``."""
+    u = env.unwrapped
+    target = u._target_cup()
+    cup = u.cups[int(u._others()[0, k])]
+    p = target.p.clone()
+    p[:, 0] += offset[0]
+    p[:, 1] += offset[1]
+    p[:, 2] += (k + 1) * u.NEST_STEP + height
+    _set_still(cup, Pose.create_from_pq(p=p, q=cup.pose.q))
+    return settle(env, steps)
+
+
 def _set_still(actor, pose: Pose) -> None:
     actor.set_pose(pose)
     actor.set_linear_velocity(torch.zeros(pose.p.shape[0], 3))

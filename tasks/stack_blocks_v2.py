@@ -57,6 +57,7 @@ class StackBlocksV2Env(GraspTaskEnv):
         "set {count} {colour} cubes on top of each other",
     )
     MAX_GRASPS = 4
+    REST_STEPS = 10  # a block set on the tower settles (2 of 50 clean towers were still moving at the end)
     HALF = 0.025
     ZONE_HALF = 0.04
     LEVEL_TOLERANCE = 0.01

@@ -28,18 +28,20 @@ from .target import grasp_target
 from .trigger import GraspTrigger
 
 
-def record_demonstrations(task: str, policy_spec: str, seeds, out: str | Path, max_steps: int = 300,
+def record_demonstrations(task: str, policy_spec: str, seeds, out: str | Path, max_steps: int | None = None,
                           only_success: bool = True, progress: bool = True) -> Path:
     """Run ``policy_spec`` (see :func:`ms_graspcorrect.baselines.policies.load_policy`) for
     ``seeds`` under ``RecordEpisode`` into ``<out>/<task>.h5``; failed episodes are dropped when
-    ``only_success``. Returns the .h5 path."""
+    ``only_success``; ``max_steps`` defaults to the task's (:func:`~ms_graspcorrect.envs.episode_steps`).
+    Returns the .h5 path."""
     from mani_skill.utils.wrappers.record import RecordEpisode
     from tqdm import tqdm
 
     from ms_graspcorrect.baselines.policies import load_policy
-    from ms_graspcorrect.envs import make_env
+    from ms_graspcorrect.envs import episode_steps, make_env
 
     out = Path(out)
+    max_steps = episode_steps(task) if max_steps is None else max_steps
     env = make_env(task, max_episode_steps=max_steps)
     rec = RecordEpisode(env, str(out), trajectory_name=task, save_video=False, save_on_reset=False,
                         source_type="ms-graspcorrect", source_desc=f"policy {policy_spec}")

@@ -44,10 +44,9 @@ from tqdm import tqdm
 
 from ms_graspcorrect.correction import CorrectionConfig, GraspCorrect
 from ms_graspcorrect.detection.detector import GraspDetector
-from ms_graspcorrect.envs import check_task, make_env
+from ms_graspcorrect.envs import MAX_STEPS, check_task, episode_steps, make_env
 from ms_graspcorrect.jsonl import append_row, open_append, read_results
 
-MAX_STEPS = 300
 CONDITIONS = ("without", "with", "oracle")
 
 
@@ -90,14 +89,6 @@ def hook_for(env, condition: str, checkpoint: str | None = None, log_dir: str | 
     cfg, detection = spec
     detector = None if detection is None and selector is None else GraspDetector(selector=selector, config=detection)
     return GraspCorrect(env, cfg, detector=detector)
-
-
-def episode_steps(task: str) -> int:
-    """Control steps an episode of ``task`` may run: :data:`MAX_STEPS`, or the task's registered
-    limit where that is longer (a task of several grasps, like PlaceCups-v2's three mugs)."""
-    import gymnasium as gym
-
-    return max(MAX_STEPS, int(gym.spec(task).max_episode_steps or 0))
 
 
 def run_episode(env, hook: GraspCorrect | None, policy, seed: int, max_steps: int = MAX_STEPS,
