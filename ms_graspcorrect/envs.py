@@ -23,6 +23,14 @@ def episode_steps(task: str) -> int:
 
 
 
+def task_grasps(task: str) -> int:
+    """The most grasps an episode of ``task`` needs (its env class's ``MAX_GRASPS``; 1 if unset)."""
+    from mani_skill.utils.registration import REGISTERED_ENVS
+
+    entry = REGISTERED_ENVS.get(task)
+    return int(getattr(entry.cls, "MAX_GRASPS", 1)) if entry is not None else 1
+
+
 def prepare_runtime() -> None:
     """Point the Vulkan loader at a writable runtime dir (silences loader warnings headless)."""
     if not os.environ.get("XDG_RUNTIME_DIR"):

@@ -58,6 +58,9 @@ class CorrectionConfig:
             along with the object if it moved since o_t(g)-W (the policy's own approach pushes
             some objects 7-80 mm before its jaws close), by more than ``look_again_shift`` (m) or
             ``look_again_turn_deg``; only when both views show the whole object (or its rim).
+        max_rise: keep the policy's grasp when the object's top rose more than this (m) between
+            o_t(g)-W and o_t(g) (:func:`.second_look.object_rise`: a jaw on a rim tipped it up,
+            and letting go would drop it); ``None``: never.
         descend_steps, settle_steps, close_steps: control steps of the final descent, of holding
             still before closing, and of closing.
         snapshot: what the ring keeps each step for the pre-grasp frame. ``physx`` (default): the
@@ -103,6 +106,7 @@ class CorrectionConfig:
     look_again: bool = True
     look_again_shift: float = 0.002
     look_again_turn_deg: float = 3.0
+    max_rise: float | None = 0.012
     descend_steps: int = 10
     settle_steps: int = 3
     close_steps: int = 8

@@ -53,7 +53,7 @@ from .grasp_choice import choose_grasp, gate_on_frame
 from .grasp_prior import ObjectFrame, resolve_prior
 from .records import CorrectionRecord, RecordWriter
 from .routes import ActionRoute, CorrectionContext, make_route
-from .second_look import follow_object
+from .second_look import follow_object, object_rise
 from .snapshots import SnapshotRing
 from .stability import ObjectModel
 from .target import grasp_target, task_id
@@ -297,6 +297,10 @@ class GraspCorrect(gym.Wrapper):
             rec.reason = choice.reason + (f"; {fallback}" if fallback else "")
             self._stage(rec, "choice", t0 + sum(rec.seconds.get(k, 0.0) for k in ("detection", "goal", "route")))
             if choice.keep:
+                return None
+            rise = None if c.max_rise is None else object_rise(view, ObjectView.from_frame(frame, frame.segmentation[0] == target_id))
+            if rise is not None and rise > c.max_rise:
+                rec.reason = f"object-tipped: its top rose {1000 * rise:.0f} mm by t(g); letting go would drop it ({rec.reason})"
                 return None
             corrected, frame_pre = choice.pose, choice.frame
             half = choice.chosen.get("width_mm", 0.0) / 2000  # the pads where they close on the object

@@ -22,17 +22,8 @@ from pathlib import Path
 
 from ms_graspcorrect.baselines.policies import policy_file
 from ms_graspcorrect.correction.grasp_prior import resolve_prior
+from ms_graspcorrect.envs import task_grasps
 from ms_graspcorrect.run_identity import RunMismatch, bytes_digest, differences, file_digest, package_version, write_new
-
-
-def task_grasps(task: str) -> int:
-    """The most grasps an episode of ``task`` needs (its env class's ``MAX_GRASPS``; 1 if unset)."""
-    from mani_skill.utils.registration import REGISTERED_ENVS
-
-    import ms_graspcorrect  # noqa: F401  (registers this package's tasks)
-
-    entry = REGISTERED_ENVS.get(task)
-    return int(getattr(entry.cls, "MAX_GRASPS", 1)) if entry is not None else 1
 
 
 def job_identity(task: str, policy: str, condition: str, control_mode: str, policy_dir: str | Path,
