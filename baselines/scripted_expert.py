@@ -7,8 +7,10 @@ The expert reads the task's reference grasp and placement waypoints, turns them 
 still planned from the *intended* grasp, as a policy that does not know it grasped badly would:
 the grasp error is carried into the placement.
 
-The whole plan is computed at :meth:`ScriptedExpert.reset` (the scene is known and static until
-the grasp), so :meth:`ScriptedExpert.act` is a table lookup and the expert costs nothing per step.
+A grasp's whole plan is computed before it starts (the scene is known and static until the
+grasp): at :meth:`ScriptedExpert.reset` for the first, and in :meth:`ScriptedExpert.act` once the
+previous grasp's plan has run out for a task of several grasps; every other step is a table
+lookup.
 """
 
 from __future__ import annotations
@@ -110,6 +112,7 @@ class ScriptedExpert:
         self.ik = PandaIK(device=self.env.device)
         self._plan: torch.Tensor | None = None
         self._t = 0
+        self.num_grasps, self.grasp_index = 1, 0
 
     # ------------------------------------------------------------------ planning
     def reset(self, episode_seed: int) -> None:
@@ -121,7 +124,9 @@ class ScriptedExpert:
         """
         self._episode_seed = int(episode_seed)
         needed = getattr(self.env, "grasps_needed", None)
-        self.num_grasps = int(needed.max()) if needed is not None else 1
+        # With num_envs > 1 every env makes the most grasps any env needs (an env done early
+        # repeats its plan's last target); the evaluations here run one env at a time.
+        self.num_grasps = max(int(needed.max()), 1) if needed is not None else 1
         self.grasp_index = 0
         self.ik_failed_any = np.zeros(self.env.num_envs, dtype=bool)
         self._plan_grasp()

@@ -37,7 +37,7 @@ class PlaceCupsV2Env(GraspTaskEnv):
 
     **Randomizations:**
     - the mugs' xy positions and yaws; the tree's xy position and yaw (+-90 deg)
-    - how many mugs to place (the variation: 1, 2 or 3); the instruction's wording (3 templates)
+    - how many mugs to place (the variation: 1, 2 or 3); the instruction's wording (RLBench's 4 templates)
 
     **Success Conditions:**
     - at least the named number of mugs hang on the tree: a spoke passes through the mug's handle
@@ -217,7 +217,7 @@ class PlaceCupsV2Env(GraspTaskEnv):
         return {
             "success": placed & ~grasped.any(-1) & (static | ~hanging).all(-1),
             "is_placed": placed,
-            "is_grasped": self.is_target_grasped(),
+            "is_grasped": grasped.any(-1),  # any mug (the target moves on once a held mug hangs)
             "is_static": (static | ~hanging).all(-1),
             "mugs_hanging": hanging.sum(-1),
         }

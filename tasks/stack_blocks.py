@@ -21,6 +21,14 @@ COLORS = {
 }
 
 
+def block_grasp(block: Pose, half: float) -> Pose:
+    """Top-down grasp of a cube 1.5 cm below its top, closing on a pair of opposite faces (any
+    multiple of 90 deg of its yaw: the one nearest the hand's home turn)."""
+    center = block.p.clone()
+    center[:, 2] += half - 0.015
+    return top_down_grasp(center, nearest_symmetric_yaw(quat_yaw(block.q), math.pi / 2, -math.pi / 2))
+
+
 @register_env("StackBlocks-v1", max_episode_steps=200)
 class StackBlocksEnv(GraspTaskEnv):
     """
@@ -79,11 +87,7 @@ class StackBlocksEnv(GraspTaskEnv):
         return gather_pose(self.blocks, self.base_index)
 
     def reference_grasp(self) -> Pose:
-        pose = self.target_actor_pose
-        center = pose.p.clone()
-        center[:, 2] += self.HALF - 0.015
-        # Close on a pair of opposite faces: any multiple of 90 deg of the block's yaw.
-        return top_down_grasp(center, nearest_symmetric_yaw(quat_yaw(pose.q), math.pi / 2, -math.pi / 2))
+        return block_grasp(self.target_actor_pose, self.HALF)
 
     def placement_waypoints(self):
         target, base = self.target_actor_pose, self._base_pose()

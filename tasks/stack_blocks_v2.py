@@ -19,8 +19,9 @@ from mani_skill.utils.building import actors
 from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 
-from .base import GraspTaskEnv, nearest_symmetric_yaw, quat_yaw, rotate_z, sample_separated_xy, top_down_grasp, yaw_quat
+from .base import GraspTaskEnv, nearest_symmetric_yaw, quat_yaw, rotate_z, sample_separated_xy, yaw_quat
 from .colors import RLBENCH_COLORS, other_colours, paint
+from .stack_blocks import block_grasp
 
 COUNTS = (2, 3, 4)
 ZONE_COLOR = (0.2, 0.75, 0.3)
@@ -141,10 +142,7 @@ class StackBlocksV2Env(GraspTaskEnv):
         return self.targets, (self.tower() < 0).float().argmax(-1)
 
     def reference_grasp(self) -> Pose:
-        pose = self.target_actor_pose
-        center = pose.p.clone()
-        center[:, 2] += self.HALF - 0.015
-        return top_down_grasp(center, nearest_symmetric_yaw(quat_yaw(pose.q), math.pi / 2, -math.pi / 2))
+        return block_grasp(self.target_actor_pose, self.HALF)
 
     def placement_waypoints(self):
         # As RLBench's: over the zone's centre, one block higher per block already stacked.
@@ -168,5 +166,5 @@ class StackBlocksV2Env(GraspTaskEnv):
         in_tower = self.tower() >= 0
         static = torch.stack([a.is_static(lin_thresh=1e-2, ang_thresh=0.5) for a in self.targets], 1)
         still = (static | ~in_tower).all(-1)
-        return {"success": placed & ~grasped & still, "is_placed": placed, "is_grasped": self.is_target_grasped(),
+        return {"success": placed & ~grasped & still, "is_placed": placed, "is_grasped": grasped,
                 "is_static": still, "blocks_stacked": in_tower.sum(-1)}

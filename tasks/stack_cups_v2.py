@@ -16,8 +16,9 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 
 from . import builders
-from .base import GraspTaskEnv, quat_yaw, sample_separated_xy, top_down_grasp, yaw_quat
+from .base import GraspTaskEnv, gather_pose, sample_separated_xy, yaw_quat
 from .colors import RLBENCH_COLORS, paint
+from .cups import cup_body_grasp
 
 
 @register_env("StackCups-v2", max_episode_steps=450)
@@ -69,6 +70,7 @@ class StackCupsV2Env(GraspTaskEnv):
         for k, cup in enumerate(self.cups):
             cup.set_pose(Pose.create_from_pq(p=torch.cat([xy[:, k], torch.zeros(b, 1)], -1),
                                              q=yaw_quat(torch.rand(b) * 2 * math.pi)))
+        self._before_step, self._step_moved = None, None  # at rest only after a step that moved nothing
         if not hasattr(self, "target_slot"):
             self.target_slot = torch.zeros(self.num_envs, dtype=torch.long)
         self.target_slot[env_idx] = torch.randint(3, (b,))
@@ -81,6 +83,17 @@ class StackCupsV2Env(GraspTaskEnv):
                 colour = target if k == int(self.target_slot[i]) else others.pop()
                 paint(cup, i, RLBENCH_COLORS[names[colour]])
 
+    def _cup_poses(self) -> torch.Tensor:
+        return torch.stack([c.pose.raw_pose for c in self.cups], 1)  # (B, 3, 7)
+
+    def _after_control_step(self):
+        """How far each cup moved over the control step (m, plus 1 - |q . q'| for the turn)."""
+        super()._after_control_step()
+        raw = self._cup_poses()
+        prev = self._before_step if getattr(self, "_before_step", None) is not None else raw + 1.0
+        self._step_moved = torch.linalg.norm(raw[..., :3] - prev[..., :3], dim=-1) + (1 - (raw[..., 3:] * prev[..., 3:]).sum(-1).abs())
+        self._before_step = raw.clone()
+
     # ------------------------------------------------------------------ nesting
     def _others(self) -> torch.Tensor:
         """(B, 2) indices of the two cups that are not the target, in order."""
@@ -90,7 +103,7 @@ class StackCupsV2Env(GraspTaskEnv):
 
     def nested(self) -> torch.Tensor:
         """(B, 2) bool: each other cup (in :meth:`_others`' order) is inside the target cup."""
-        raw = torch.stack([c.pose.raw_pose for c in self.cups], 1)  # (B, 3, 7)
+        raw = self._cup_poses()
         i = torch.arange(self.num_envs, device=self.device)
         target = raw[i, self.target_slot.to(self.device), :3]
         others = raw[i[:, None], self._others(), :3]
@@ -109,14 +122,10 @@ class StackCupsV2Env(GraspTaskEnv):
         return self.cups, others[torch.arange(self.num_envs, device=self.device), first]
 
     def _target_cup(self) -> Pose:
-        raw = torch.stack([c.pose.raw_pose for c in self.cups], 1)
-        return Pose.create(raw[torch.arange(self.num_envs, device=self.device), self.target_slot.to(self.device)])
+        return gather_pose(self.cups, self.target_slot)
 
     def reference_grasp(self) -> Pose:
-        cup = self.target_actor_pose
-        center = cup.p.clone()
-        center[:, 2] += self.HEIGHT - 0.015
-        return top_down_grasp(center, quat_yaw(cup.q) + math.pi / 2)
+        return cup_body_grasp(self.target_actor_pose, self.HEIGHT)
 
     def placement_waypoints(self):
         cup, target = self.target_actor_pose, self._target_cup()
@@ -137,12 +146,7 @@ class StackCupsV2Env(GraspTaskEnv):
         grasped = torch.stack([self.agent.is_grasping(c) for c in self.cups], 1).any(-1)
         # At rest by the poses, not the velocities: a cup wedged in another reports solver
         # velocities (3 cm/s, 0.3 rad/s, every step) while its pose stays put to 0.1 mm.
-        raw = torch.stack([c.pose.raw_pose for c in self.cups], 1)
-        prev = getattr(self, "_previous_poses", None)
-        if prev is None or prev.shape != raw.shape:
-            prev = raw + 1.0
-        moved = torch.linalg.norm(raw[..., :3] - prev[..., :3], dim=-1) + (1 - (raw[..., 3:] * prev[..., 3:]).sum(-1).abs())
-        static = (moved < 5e-4).all(-1)
-        self._previous_poses = raw.clone()
-        return {"success": placed & ~grasped & static, "is_placed": placed, "is_grasped": self.is_target_grasped(),
+        moved = getattr(self, "_step_moved", None)
+        static = torch.zeros(self.num_envs, dtype=torch.bool, device=self.device) if moved is None else (moved < 5e-4).all(-1)
+        return {"success": placed & ~grasped & static, "is_placed": placed, "is_grasped": grasped,
                 "is_static": static, "cups_nested": self.nested().sum(-1)}

@@ -28,7 +28,7 @@ from ms_graspcorrect.cameras import capture
 from ms_graspcorrect.correction import CorrectionConfig, GraspCorrect
 from ms_graspcorrect.detection.detector import GraspDetector
 from ms_graspcorrect.detection.selectors import vlm_selector_from_cli
-from ms_graspcorrect.envs import make_env
+from ms_graspcorrect.envs import episode_steps, make_env
 from ms_graspcorrect.grasp_moment import HAND_CAMERA
 from ms_graspcorrect.visualize import banner, hstack, save_png, titled
 
@@ -56,7 +56,10 @@ def _episode(env, hook, seed: int):
     e.reset(seed=seed)
     expert.reset(seed)
     record, after, info, held = None, None, {}, None
-    for _ in range(expert.horizon + 40):
+    steps = 0
+    # A task of several grasps plans each in turn; 1000 steps at most whatever happens.
+    while steps < 1000 and (steps < expert.horizon + 40 or not expert.finished):
+        steps += 1
         if hook is None or not hook.correcting.any():
             held = expert.act()  # the expert waits while the hook drives the arm
         _, _, _, _, info = e.step(held)
@@ -73,7 +76,7 @@ def run(argv: list[str] | None = None) -> dict:
     args = tyro.cli(Args, args=argv)
     selector = vlm_selector_from_cli(args.vlm_base_url, args.vlm_model, args.vlm_api_key_env)
     args.out.mkdir(parents=True, exist_ok=True)
-    env = make_env(args.task, render=True, max_episode_steps=400)
+    env = make_env(args.task, render=True, max_episode_steps=episode_steps(args.task) + 100)
     ok_without, _, _, scene_without = _episode(env, None, args.seed)
     hook = GraspCorrect(env, CorrectionConfig(log_dir=str(args.out / "log"), rerun_path=str(args.out / "correction.rrd"),
                                               detect="always", keep_images=True),

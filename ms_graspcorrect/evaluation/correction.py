@@ -235,7 +235,8 @@ def transitions_table(trans: dict) -> str:
 
 
 def grasp_counts(rows: list[dict]) -> dict:
-    """Per (task, policy, condition) and grasp index (0: the episode's first): how many grasps the
+    """Per (task, policy, condition) and grasp index (the hook's count of grasp moments in the
+    episode, 0 first: a grasp the trigger did not see shifts the later ones): how many grasps the
     hook saw, and how many it corrected."""
     out: dict = defaultdict(lambda: defaultdict(lambda: {"seen": 0, "corrected": 0}))
     for r in rows:
@@ -322,10 +323,11 @@ def record_video(task: str, policy_spec: str, condition: str, seed: int, path: P
 
     from ms_graspcorrect.baselines.policies import load_policy
 
-    env = make_env(task, render=True, max_episode_steps=MAX_STEPS)
+    env = make_env(task, render=True, max_episode_steps=episode_steps(task))
     hook = hook_for(env, condition)
     frames: list = []
-    row = run_episode(env, hook, load_policy(policy_spec, env, task, policy_dir), seed, frames=frames)
+    row = run_episode(env, hook, load_policy(policy_spec, env, task, policy_dir), seed, max_steps=episode_steps(task),
+                      frames=frames)
     env.close()
     path.parent.mkdir(parents=True, exist_ok=True)
     imageio.mimsave(path, [np.asarray(f, dtype=np.uint8) for f in frames], fps=fps)

@@ -291,7 +291,7 @@ def test_a_kept_grasp_is_one_grasp_moment_even_when_more_are_allowed():
 
 def test_a_cup_tipped_up_by_a_jaw_is_seen_to_rise():
     """object_rise on two real renders: a StackCups-v2 cup tilted 20 deg about its base's edge
-    rises well over the hook's 8 mm; the same cup untouched does not rise."""
+    rises past the hook's max_rise; the same cup untouched does not rise."""
     import math
 
     import torch
@@ -320,6 +320,6 @@ def test_a_cup_tipped_up_by_a_jaw_is_seen_to_rise():
         p[:, 2] += u.BOTTOM_R * math.sin(a)
         tilt = torch.tensor([[math.cos(a / 2), 0.0, math.sin(a / 2), 0.0]])
         cup.set_pose(Pose.create_from_pq(p=p, q=tilt))
-        assert object_rise(upright, view()) > 0.008
+        assert object_rise(upright, view()) > CorrectionConfig().max_rise
     finally:
         env.close()
