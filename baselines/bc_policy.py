@@ -132,11 +132,9 @@ def collect_demos(task: str, n: int, path: Path, progress: bool = True) -> dict[
 
     Seeds start at 100000 so that no demonstration scene is an evaluation scene.
     """
-    from ms_graspcorrect.envs import task_grasps
+    from ms_graspcorrect.envs import check_single_grasp
 
-    if task_grasps(task) > 1:
-        raise ValueError(f"{task} needs up to {task_grasps(task)} grasps; this policy learns one grasp's demonstrations "
-                         f"(tasks of several grasps are not supported yet)")
+    check_single_grasp(task)
     from ms_graspcorrect.baselines import ScriptedExpert
     from ms_graspcorrect.envs import make_env
 

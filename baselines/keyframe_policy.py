@@ -80,11 +80,9 @@ def collect_keyframes(task: str, n: int, path: Path, noise: float = 0.0, progres
     ``noise`` > 0 varies the demonstrated grasps (:meth:`GraspNoise.scaled` of the default noise,
     e.g. 0.4: up to 10 mm and 8 deg) with an expert that plans the rest from the grasp it made
     (``aware``), as varied human demonstrations would be; 0 gives the clean expert's."""
-    from ms_graspcorrect.envs import task_grasps
+    from ms_graspcorrect.envs import check_single_grasp
 
-    if task_grasps(task) > 1:
-        raise ValueError(f"{task} needs up to {task_grasps(task)} grasps; this policy learns one grasp's demonstrations "
-                         f"(tasks of several grasps are not supported yet)")
+    check_single_grasp(task)
     from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
     from ms_graspcorrect.envs import make_env
 

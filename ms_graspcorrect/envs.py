@@ -31,6 +31,14 @@ def task_grasps(task: str) -> int:
     return int(getattr(entry.cls, "MAX_GRASPS", 1)) if entry is not None else 1
 
 
+def check_single_grasp(task: str) -> None:
+    """Raise ``ValueError`` for a task of several grasps, which a policy that learns one grasp's
+    demonstrations (the keyframe and BC baselines) cannot learn yet."""
+    if task_grasps(task) > 1:
+        raise ValueError(f"{task} needs up to {task_grasps(task)} grasps; this policy learns one grasp's demonstrations "
+                         f"(tasks of several grasps are not supported yet)")
+
+
 def prepare_runtime() -> None:
     """Point the Vulkan loader at a writable runtime dir (silences loader warnings headless)."""
     if not os.environ.get("XDG_RUNTIME_DIR"):

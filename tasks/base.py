@@ -282,6 +282,22 @@ class GraspTaskEnv(BaseEnv):
             grasped[mask] = self.agent.is_grasping(actors[k])[mask]
         return grasped
 
+    def any_grasped(self, actors: Sequence[Actor]) -> torch.Tensor:
+        """(B,) the gripper holds any of ``actors`` (a task of several grasps: not only the target)."""
+        return torch.stack([self.agent.is_grasping(a) for a in actors], 1).any(-1)
+
+    def cached_on_poses(self, name: str, actors: Sequence[Actor], compute):
+        """``compute()``, computed again only when one of ``actors`` moved since the last call for
+        ``name`` (a step asks a multi-grasp task's placement test many times)."""
+        raw = torch.stack([a.pose.raw_pose for a in actors], 1)
+        cache = self.__dict__.setdefault("_pose_cache", {})
+        hit = cache.get(name)
+        if hit is not None and hit[0].shape == raw.shape and torch.equal(hit[0], raw):
+            return hit[1]
+        out = compute()
+        cache[name] = (raw.clone(), out)
+        return out
+
     @property
     def task_description(self) -> list[str]:
         return [

@@ -112,6 +112,13 @@ def build_cup(scene, name: str, outer_radius: float, height: float, color, wall:
     return _build(builder, name, body_type)
 
 
+def yaw_pitch_quat(yaw: float, pitch: float) -> list[float]:
+    """wxyz quaternion of a turn by ``pitch`` about the local y axis after ``yaw`` about z (a box's
+    or a cylinder's x axis ends ``pitch`` below the horizontal at ``yaw``; negative: above)."""
+    cz, sz, cy, sy = math.cos(yaw / 2), math.sin(yaw / 2), math.cos(pitch / 2), math.sin(pitch / 2)
+    return [cz * cy, -sz * sy, cz * sy, sz * cy]
+
+
 def tapered_cup_wall(bottom_radius: float, top_radius: float, wall: float, z0: float, z1: float,
                      segments: int = 16) -> list[tuple[sapien.Pose, tuple]]:
     """Tilted box segments of a conical cup wall whose outer surface widens from ``bottom_radius``
@@ -122,12 +129,10 @@ def tapered_cup_wall(bottom_radius: float, top_radius: float, wall: float, z0: f
     half_len = math.hypot(top_radius - bottom_radius, z1 - z0) / 2
     r_mid = (bottom_radius + top_radius) / 2 - wall / (2 * math.cos(tilt))
     half_t = top_radius * math.tan(math.pi / segments)
-    qy = (math.cos(tilt / 2), 0.0, math.sin(tilt / 2), 0.0)  # the segment's top outward
     out = []
     for k in range(segments):
         a = 2 * math.pi * k / segments
-        qz = (math.cos(a / 2), 0.0, 0.0, math.sin(a / 2))
-        q = [qz[0] * qy[0], -qz[3] * qy[2], qz[0] * qy[2], qz[3] * qy[0]]  # qz * qy
+        q = yaw_pitch_quat(a, tilt)  # the segment's top outward
         out.append((sapien.Pose(p=[r_mid * math.cos(a), r_mid * math.sin(a), (z0 + z1) / 2], q=q),
                     (wall / 2, half_t, half_len)))
     return out

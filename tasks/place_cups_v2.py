@@ -81,7 +81,7 @@ class PlaceCupsV2Env(GraspTaskEnv):
                                   builders.Box((0, 0, self.POST_H / 2), (self.POST_HALF, self.POST_HALF, self.POST_H / 2))],
                            TREE_COLOR)
         for yaw in self.SPOKE_YAWS:
-            pose = sapien.Pose(p=list(self._spoke_point_local(yaw, self.SPOKE_LEN / 2)), q=_yaw_pitch_quat(yaw, self.SPOKE_TILT))
+            pose = sapien.Pose(p=list(self._spoke_point_local(yaw, self.SPOKE_LEN / 2)), q=builders.yaw_pitch_quat(yaw, -self.SPOKE_TILT))
             tree.add_cylinder_collision(pose=pose, radius=self.SPOKE_R, half_length=self.SPOKE_LEN / 2)
             tree.add_cylinder_visual(pose=pose, radius=self.SPOKE_R, half_length=self.SPOKE_LEN / 2,
                                      material=builders.material(TREE_COLOR))
@@ -120,15 +120,15 @@ class PlaceCupsV2Env(GraspTaskEnv):
 
     def handle_on_spoke(self) -> torch.Tensor:
         """(B, mugs, spokes) bool: the spoke's axis crosses the mug's handle plane (its local y = 0)
-        inside the handle's opening, within the spoke's length. Cached on the poses (a step asks
-        many times)."""
-        raw = torch.stack([m.pose.raw_pose for m in (*self.mugs, self.tree)], 1)  # (B, mugs + 1, 7)
-        cached = getattr(self, "_on_spoke_cache", None)
-        if cached is not None and cached[0].shape == raw.shape and torch.equal(cached[0], raw):
-            return cached[1]
+        inside the handle's opening, within the spoke's length (cached on the mugs' and the tree's
+        poses)."""
+        return self.cached_on_poses("handle_on_spoke", (*self.mugs, self.tree), self._handle_on_spoke)
+
+    def _handle_on_spoke(self) -> torch.Tensor:
         roots, dirs = self.spokes()
-        b, n = raw.shape[0], len(self.mugs)
-        m = Pose.create(raw[:, :n].reshape(-1, 7)).to_transformation_matrix().reshape(b, n, 4, 4)
+        raw = torch.stack([m.pose.raw_pose for m in self.mugs], 1)  # (B, mugs, 7)
+        b, n = raw.shape[:2]
+        m = Pose.create(raw.reshape(-1, 7)).to_transformation_matrix().reshape(b, n, 4, 4)
         r, p = m[:, :, None, :3, :3], m[:, :, None, :3, 3]  # (B, mugs, 1, ...)
         o = ((roots[:, None] - p)[..., None, :] @ r).squeeze(-2)  # the roots in each mug's frame (B, mugs, spokes, 3)
         d = (dirs[:, None, :, None, :] @ r).squeeze(-2)
@@ -138,9 +138,7 @@ class PlaceCupsV2Env(GraspTaskEnv):
         lo, hi = self.HANDLE_Z[0] + self.HANDLE_T, self.HANDLE_Z[1] - self.HANDLE_T
         inside = ((x[..., 0] > self.MUG_R) & (x[..., 0] < self.MUG_R + self.HANDLE_OPENING)
                   & (x[..., 2] > lo) & (x[..., 2] < hi))
-        out = crosses & (s > self.POST_HALF) & (s < self.SPOKE_LEN) & inside
-        self._on_spoke_cache = (raw.clone(), out)
-        return out
+        return crosses & (s > self.POST_HALF) & (s < self.SPOKE_LEN) & inside
 
     def hanging(self) -> torch.Tensor:
         """(B, mugs) bool: the mug hangs on a spoke by its handle, its base off the table."""
@@ -212,22 +210,13 @@ class PlaceCupsV2Env(GraspTaskEnv):
     def evaluate(self):
         placed = self._is_placed()
         hanging = self.hanging()
-        grasped = torch.stack([self.agent.is_grasping(m) for m in self.mugs], 1)
+        grasped = self.any_grasped(self.mugs)  # any mug: the target moves on once a held mug hangs
         static = torch.stack([m.is_static(lin_thresh=1e-2, ang_thresh=0.5) for m in self.mugs], 1)
         return {
-            "success": placed & ~grasped.any(-1) & (static | ~hanging).all(-1),
+            "success": placed & ~grasped & (static | ~hanging).all(-1),
             "is_placed": placed,
-            "is_grasped": grasped.any(-1),  # any mug (the target moves on once a held mug hangs)
+            "is_grasped": grasped,
             "is_static": (static | ~hanging).all(-1),
             "mugs_hanging": hanging.sum(-1),
         }
 
-
-def _yaw_pitch_quat(yaw: float, up: float) -> list[float]:
-    """wxyz quaternion turning SAPIEN's cylinder axis (x) to ``up`` rad above the horizontal at ``yaw``."""
-    qz = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
-    qy = (math.cos(-up / 2), 0.0, math.sin(-up / 2), 0.0)
-    w1, x1, y1, z1 = qz
-    w2, x2, y2, z2 = qy
-    return [w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2]

@@ -104,12 +104,11 @@ class StackBlocksV2Env(GraspTaskEnv):
     # ------------------------------------------------------------------ the tower
     def tower(self) -> torch.Tensor:
         """(B, 4) long: each target-colour block's level in the tower on the zone (0: on the
-        zone), or -1 where it is not in it. Cached on the poses (a step asks many times)."""
-        raw = torch.stack([a.pose.raw_pose for a in (*self.targets, self.zone)], 1)
-        cached = getattr(self, "_tower_cache", None)
-        if cached is not None and cached[0].shape == raw.shape and torch.equal(cached[0], raw):
-            return cached[1]
-        p = raw[:, :4, :3]
+        zone), or -1 where it is not in it (cached on the blocks' and the zone's poses)."""
+        return self.cached_on_poses("tower", (*self.targets, self.zone), self._tower)
+
+    def _tower(self) -> torch.Tensor:
+        p = torch.stack([a.pose.p for a in self.targets], 1)  # (B, 4, 3)
         zone = self.zone.pose
         local = rotate_z(p.reshape(-1, 3) - zone.p.repeat_interleave(4, 0), -quat_yaw(zone.q).repeat_interleave(4))
         on_zone = (local[:, :2].abs() <= self.ZONE_HALF).all(-1).reshape(-1, 4)
@@ -128,7 +127,6 @@ class StackBlocksV2Env(GraspTaskEnv):
             rows = torch.arange(p.shape[0], device=p.device)
             level[rows[found], first[found]] = k
             below, has_below = p[rows, first, :2], found
-        self._tower_cache = (raw.clone(), level)
         return level
 
     @property
@@ -162,7 +160,7 @@ class StackBlocksV2Env(GraspTaskEnv):
     def evaluate(self):
         placed = self._is_placed()
         blocks = self.targets + self.distractors
-        grasped = torch.stack([self.agent.is_grasping(a) for a in blocks], 1).any(-1)
+        grasped = self.any_grasped(blocks)
         in_tower = self.tower() >= 0
         static = torch.stack([a.is_static(lin_thresh=1e-2, ang_thresh=0.5) for a in self.targets], 1)
         still = (static | ~in_tower).all(-1)

@@ -143,7 +143,7 @@ class StackCupsV2Env(GraspTaskEnv):
 
     def evaluate(self):
         placed = self._is_placed()
-        grasped = torch.stack([self.agent.is_grasping(c) for c in self.cups], 1).any(-1)
+        grasped = self.any_grasped(self.cups)
         # At rest by the poses, not the velocities: a cup wedged in another reports solver
         # velocities (3 cm/s, 0.3 rad/s, every step) while its pose stays put to 0.1 mm.
         moved = getattr(self, "_step_moved", None)

@@ -66,12 +66,10 @@ def run(jobs_: Sequence[Job], out_dir: Path, progress: bool = True) -> list[dict
     return read_results(path)
 
 
-#: The episode's last ``info`` fields a row keeps (what the failure causes are read from).
-END_STATE = ("is_placed", "is_grasped", "is_static", "mugs_hanging", "blocks_stacked", "cups_nested")
-
-
 #: A task of several grasps says how far it got: its info field and the word for it.
 PROGRESS = {"mugs_hanging": "hung", "blocks_stacked": "stacked", "cups_nested": "nested"}
+#: The episode's last ``info`` fields a row keeps (what the failure causes are read from).
+END_STATE = ("is_placed", "is_grasped", "is_static", *PROGRESS)
 
 
 def _scalar(v):
