@@ -217,11 +217,12 @@ class ScriptedExpert:
         self._t += 1
         return self._plan[t]
 
-    def run_episode(self, seed: int, env=None) -> EpisodeResult:
-        """Reset ``env`` (default: the one given at construction) with ``seed`` and run the plan."""
+    def run_episode(self, seed: int, env=None, options: dict | None = None) -> EpisodeResult:
+        """Reset ``env`` (default: the one given at construction) with ``seed`` (and the reset's
+        ``options``, e.g. ``{"reconfigure": True}`` for a rebuilt scene) and run the plan."""
         env = env if env is not None else self.env
         start = time.perf_counter()
-        env.reset(seed=seed)
+        env.reset(seed=seed, options=options)
         self.reset(seed)
         info, steps = {}, 0
         first = (self.grasp_step, self.noise_offset, self.noise_quat)

@@ -92,6 +92,22 @@ def drop_cup_in_target(env, k: int, offset=(0.0, 0.0), height: float = 0.01, ste
     return settle(env, steps)
 
 
+def drop_shape_in_hole(env, shape: int, hole: int | None = None, turn_deg: float = 0.0, offset=(0.0, 0.0),
+                       height: float = 0.002, steps: int = 40) -> dict:
+    """SortShape-v2: set shape ``shape`` (an index into ``SHAPES``) over hole ``hole`` (its own by
+    default), at the yaw that fits that hole turned by ``turn_deg``, its frame ``offset`` (m, in
+    the sorter's frame) from where it fits and its base ``height`` over the lid, let it go, and
+    step; the last ``info``. The shape's ``is_placed`` is ``info``'s when it is the target."""
+    u = env.unwrapped
+    k = torch.full((u.num_envs,), shape if hole is None else hole, dtype=torch.long, device=u.device)
+    fit = u.hole_pose(k)
+    yaw = quat_yaw(fit.q)
+    local = torch.tensor([[offset[0], offset[1], height]], device=u.device).expand(u.num_envs, 3)
+    q = yaw_quat(yaw + math.radians(turn_deg))
+    _set_still(u.shapes[shape], Pose.create_from_pq(p=fit.p + rotate_z(local, yaw), q=q))
+    return settle(env, steps)
+
+
 def _set_still(actor, pose: Pose) -> None:
     actor.set_pose(pose)
     actor.set_linear_velocity(torch.zeros(pose.p.shape[0], 3))

@@ -135,9 +135,12 @@ class SortShapeEnv(GraspTaskEnv):
         return [Pose.create_from_pq(p=hole.p + dz(h), q=q) for h in (0.06, 0.005, -0.012)]
 
     def _is_placed(self):
-        sorter = self.sorter.pose
-        rel = rotate_z(self.target_actor_pose.p - sorter.p, -quat_yaw(sorter.q))
-        hx, hy = self.SORTER_HALF
-        inside = (rel[:, 0].abs() < hx) & (rel[:, 1].abs() < hy)
-        return inside & (rel[:, 2] < self.LID_Z - self.LID_T - HALF_H + 0.005)
+        return inside_sorter(self.target_actor_pose, self.sorter.pose, self.SORTER_HALF, self.LID_Z - self.LID_T - HALF_H + 0.005)
+
+
+def inside_sorter(obj: Pose, sorter: Pose, half_xy, below: float) -> torch.Tensor:
+    """(B,) bool: the object's centre within the sorter box's footprint (``half_xy``) and lower
+    than ``below`` over the box's base."""
+    rel = rotate_z(obj.p - sorter.p, -quat_yaw(sorter.q))
+    return (rel[:, 0].abs() < half_xy[0]) & (rel[:, 1].abs() < half_xy[1]) & (rel[:, 2] < below)
 

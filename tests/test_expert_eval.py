@@ -38,3 +38,15 @@ def test_shards_partition_the_jobs():
     assert sorted(j.key for s in shards for j in s) == sorted(j.key for j in all_jobs)
     with pytest.raises(ValueError, match=r"shard must be in \[0, 3\)"):
         expert_eval.jobs(["a"], [0.0], range(1), shard=3, num_shards=3)
+
+
+def test_fresh_scene_rows_are_recorded_and_not_mixed_with_others(tmp_path):
+    """Episodes in rebuilt scenes run and say so in their rows; a folder refuses the other kind."""
+    jobs = expert_eval.jobs(["StackCube-v1"], [0.0], range(2))
+    fresh = expert_eval.run(jobs, tmp_path / "fresh", progress=False, fresh_scene=True)
+    assert [r["fresh_scene"] for r in fresh] == [True, True] and all(r["success"] for r in fresh)
+    with pytest.raises(ValueError, match="fresh_scene=True; this run has fresh_scene=False"):
+        expert_eval.run(jobs, tmp_path / "fresh", progress=False)
+    expert_eval.run(jobs[:1], tmp_path / "plain", progress=False)
+    with pytest.raises(ValueError, match="fresh_scene=False; this run has fresh_scene=True"):
+        expert_eval.run(jobs, tmp_path / "plain", progress=False, fresh_scene=True)

@@ -89,7 +89,8 @@ def test_render_all_cameras(task):
             assert data["rgb"].float().std() > 5, f"{name} rendered a flat image"
         target = int(env.unwrapped.target_segmentation_id[0])
         top_seg = sensors["top_camera"]["segmentation"][0, ..., 0]
-        assert (top_seg == target).sum() > 20, "the grasp target is not visible from the top camera at reset"
+        # A 2 cm SortShape-v2 shape covers 12-16 pixels of the 128 x 128 top camera.
+        assert (top_seg == target).sum() >= 8, "the grasp target is not visible from the top camera at reset"
         assert set(obs["sensor_param"]["top_camera"]) >= {"intrinsic_cv", "extrinsic_cv", "cam2world_gl"}
         view = env.render()
         assert view.shape == (1, 512, 512, 3)

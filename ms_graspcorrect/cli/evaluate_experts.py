@@ -36,6 +36,9 @@ class Args:
     """This process's shard index."""
     num_shards: int = 1
     """Total number of shards."""
+    fresh_scene: bool = False
+    """Rebuild the scene before each episode (outcomes independent of episode order; a rebuild
+    costs about a second)."""
     quiet: bool = False
     """No progress bar."""
 
@@ -47,7 +50,7 @@ def run(argv: list[str] | None = None) -> dict:
         check_task(task)
     jobs = expert_eval.jobs(args.tasks, args.noise_scales, range(args.first_seed, args.first_seed + args.seeds),
                             args.shard, args.num_shards)
-    results = expert_eval.run(jobs, args.out, progress=not args.quiet)
+    results = expert_eval.run(jobs, args.out, progress=not args.quiet, fresh_scene=args.fresh_scene)
     summary = expert_eval.summarize(results)
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
     table = expert_eval.markdown_table(summary) + "\n\n" + expert_eval.failure_table(results)

@@ -40,11 +40,21 @@ def jobs(tasks: Sequence[str], noise_scales: Sequence[float], seeds: Iterable[in
     return all_jobs[shard::num_shards]
 
 
-def run(jobs_: Sequence[Job], out_dir: Path, progress: bool = True) -> list[dict]:
-    """Run the jobs not yet in ``out_dir/episodes.jsonl`` and return every result there."""
+def run(jobs_: Sequence[Job], out_dir: Path, progress: bool = True, fresh_scene: bool = False) -> list[dict]:
+    """Run the jobs not yet in ``out_dir/episodes.jsonl`` and return every result there.
+
+    ``fresh_scene``: rebuild the scene before each episode, so that its outcome does not depend
+    on the episodes run before it in the same process (PhysX keeps state across resets). Rows
+    record it, and a folder holds rows of one kind only.
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "episodes.jsonl"
-    done = {f"{r['task']}|{r['noise_scale']:g}|{r['seed']}" for r in read_results(path)}
+    previous = read_results(path)
+    other = [r for r in previous if bool(r.get("fresh_scene", False)) != fresh_scene]
+    if other:
+        raise ValueError(f"{path} holds {len(other)} rows run with fresh_scene={not fresh_scene}; this run has "
+                         f"fresh_scene={fresh_scene}: use another --out, or move those rows aside")
+    done = {f"{r['task']}|{r['noise_scale']:g}|{r['seed']}" for r in previous}
     todo = [j for j in jobs_ if j.key not in done]
     envs, experts = {}, {}
     with open_append(path) as f:
@@ -54,12 +64,14 @@ def run(jobs_: Sequence[Job], out_dir: Path, progress: bool = True) -> list[dict
             key = (job.task, job.noise_scale)
             if key not in experts:
                 experts[key] = ScriptedExpert(envs[job.task], noise=GraspNoise.scaled(job.noise_scale))
-            r = experts[key].run_episode(job.seed)
+            r = experts[key].run_episode(job.seed, options=dict(reconfigure=True) if fresh_scene else None)
             row = dict(task=job.task, noise_scale=job.noise_scale, seed=job.seed, success=bool(r.success[0]),
                        seconds=round(r.seconds, 4), steps=r.steps, ik_failed=bool(r.ik_failed[0]),
                        noise_offset=[round(float(x), 5) for x in r.noise_offset[0]],
                        **{k: _scalar(r.info[k][0]) for k in END_STATE if k in r.info})
             row["cause"] = failure_cause(row)
+            if fresh_scene:
+                row["fresh_scene"] = True
             append_row(f, row)
     for env in envs.values():
         env.close()
