@@ -68,6 +68,12 @@ class CorrectionConfig:
             scene exactly; on the GPU backend, which cannot pack, it falls back to ``full``.
             ``full``: ManiSkill's ``get_state_dict``. ``robot``: the joint positions only; o_t(g)-W
             is then rendered with the arm where it was and the objects where they are at t(g).
+        pre_frame: how o_t(g)-W is rendered. ``shadow`` (default): in a twin of the env made from
+            its spec and reset with the episode's seed (:mod:`.shadow`), so the real simulator is
+            never rewound and a kept grasp is the policy's bit for bit; where there is no twin (no
+            spec, num_envs > 1, ``robot`` snapshots, an unseeded reset) it falls back to
+            ``restore``: rewind the env to the snapshot, render, and unpack the present state
+            again (not exact: PhysX's contact caches are not in a snapshot).
         compose_goal: compose the goal image even when the route does not need it (for the record;
             in the ``minimal`` correction, for the chosen grasp's contacts).
         keep_from_grasp_frame: first run the gate on o_t(g), before any state is restored; a grasp
@@ -111,6 +117,7 @@ class CorrectionConfig:
     settle_steps: int = 3
     close_steps: int = 8
     snapshot: str = "physx"
+    pre_frame: str = "shadow"
     compose_goal: bool = True
     keep_images: bool = False
     keep_from_grasp_frame: bool = False
@@ -124,6 +131,8 @@ class CorrectionConfig:
             raise ValueError(f"window must be >= 1; got {self.window}")
         if self.snapshot not in SNAPSHOTS:
             raise ValueError(f"snapshot must be one of {', '.join(SNAPSHOTS)}; got {self.snapshot!r}")
+        if self.pre_frame not in ("shadow", "restore"):
+            raise ValueError(f"pre_frame must be 'shadow' or 'restore'; got {self.pre_frame!r}")
         if self.detect not in ("auto", "always", "never"):
             raise ValueError(f"detect must be 'auto', 'always' or 'never'; got {self.detect!r}")
         if self.correction not in CORRECTIONS:

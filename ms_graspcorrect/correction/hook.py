@@ -54,6 +54,7 @@ from .grasp_prior import ObjectFrame, resolve_prior
 from .records import CorrectionRecord, RecordWriter
 from .routes import ActionRoute, CorrectionContext, make_route
 from .second_look import follow_object, object_rise
+from .shadow import ShadowScene, pre_grasp_frame
 from .snapshots import SnapshotRing
 from .stability import ObjectModel
 from .target import grasp_target, task_id
@@ -92,6 +93,7 @@ class GraspCorrect(gym.Wrapper):
         self.ik = PandaIK(device=u.device)
         self.snapshots = SnapshotRing(env, c.snapshot, c.window)
         self.snapshot = self.snapshots.kind
+        self.shadow = ShadowScene(env, HAND_CAMERA, self.snapshots.kind)
         self._episode = -1
         self.writer = RecordWriter(c)
         self._warm = False
@@ -123,6 +125,7 @@ class GraspCorrect(gym.Wrapper):
                 rec.outcome, rec.executed_steps = "interrupted", int(self._queue_pos[b])
                 self._log(rec)
         obs, info = self.env.reset(**kwargs)
+        self.shadow.begin_episode(kwargs)
         self._episode += 1
         self._reset_buffers()
         if not self._warm:
@@ -248,14 +251,9 @@ class GraspCorrect(gym.Wrapper):
         target_id, rec.target, rec.description = grasp_target(u, b, between)
         if c.keep_from_grasp_frame and self._kept_at_grasp_frame(b, rec, frame, target_id, t0):
             return None
-        # Frames: o_t(g) is the trigger's; o_t(g)-W from the oldest snapshot in the ring, then the
-        # state is put back.
-        now = self.snapshots.newest
+        # Frames: o_t(g) is the trigger's; o_t(g)-W from the oldest snapshot in the ring.
         rec.pre_frame_steps = len(self.snapshots) - 1
-        self.snapshots.restore(self.snapshots.oldest)
-        pre = capture(self.env, [HAND_CAMERA])[HAND_CAMERA][b]
-        tcp_pre = u.agent.tcp.pose.to_transformation_matrix()[b].cpu().numpy()
-        self.snapshots.restore(now)
+        pre, tcp_pre, rec.pre_frame_from = pre_grasp_frame(self.env, self.snapshots, self.shadow, b, c.pre_frame == "shadow")
         rec.images.update(pre_grasp=pre.rgb[0], grasp=frame.rgb[0])
         tcp = u.agent.tcp.pose.to_transformation_matrix()[b].cpu().numpy().astype(np.float64)
         base = u.agent.robot.pose
@@ -417,6 +415,7 @@ class GraspCorrect(gym.Wrapper):
 
     def close(self):
         self.writer.close()
+        self.shadow.close()
         return super().close()
 
 

@@ -15,6 +15,9 @@ Conditions:
 - ``with-proposal``: the first round's hook, which always re-grasps where the detector proposes;
 - ``with-grasp-frame-gate``: ``with``, the gate first run on o_t(g), where a grasp it keeps is kept
   with no simulator state restored (``CorrectionConfig(keep_from_grasp_frame=True)``);
+- ``with-restore``: ``with``, o_t(g)-W rendered by rewinding the env's own simulator and putting
+  it back (``CorrectionConfig(pre_frame="restore")``, the default before the twin env of
+  :mod:`ms_graspcorrect.correction.shadow`);
 - ``with-minimal``: ``with``, but a grasp the gate rejects always goes to the nearest stable grasp,
   never to the detector's (``CorrectionConfig(correction="minimal")``, the second round's default).
 
@@ -62,7 +65,7 @@ def condition_config(condition: str, checkpoint: str | None = None, log_dir: str
     variants = {"with": {}, "with-no-prior": dict(grasp_prior=None), "with-proposal": dict(correction="proposal"),
                 "with-minimal": dict(correction="minimal"), "oracle": dict(route="oracle"),
                 "with-policy-depth": dict(grasp_depth="policy"),
-                "with-grasp-frame-gate": dict(keep_from_grasp_frame=True)}
+                "with-grasp-frame-gate": dict(keep_from_grasp_frame=True), "with-restore": dict(pre_frame="restore")}
     if condition in variants:
         return replace(cfg, **variants[condition]), None
     if condition == "with-gcbc":
@@ -75,7 +78,7 @@ def condition_config(condition: str, checkpoint: str | None = None, log_dir: str
     if condition.startswith("with-") and name in ABLATIONS:
         return cfg, ABLATIONS[name]
     raise ValueError(f"unknown condition {condition!r}: use without, with, oracle, with-gcbc, with-policy-depth, "
-                     f"with-no-prior, with-proposal, with-minimal, with-grasp-frame-gate or with-<{'|'.join(ABLATIONS)}>")
+                     f"with-no-prior, with-proposal, with-minimal, with-grasp-frame-gate, with-restore or with-<{'|'.join(ABLATIONS)}>")
 
 
 def hook_for(env, condition: str, checkpoint: str | None = None, log_dir: str | None = None,

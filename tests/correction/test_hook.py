@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import torch
 import pytest
 
 from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
@@ -323,3 +324,55 @@ def test_a_cup_tipped_up_by_a_jaw_is_seen_to_rise():
         assert object_rise(upright, view()) > CorrectionConfig().max_rise
     finally:
         env.close()
+
+
+def test_a_kept_grasp_leaves_the_episode_exactly_as_the_policy_alone():
+    """o_t(g)-W is rendered in a twin env (the shadow), so a grasp the gate keeps is the policy's
+    bit for bit: every later TCP pose and the cube's final pose equal the unhooked run's."""
+    env = make_env("StackCube-v1")
+    try:
+        hooked = GraspCorrect(env, CorrectionConfig(compose_goal=False))
+        records, _, tcps = run(env, hooked, seed=0, noise=GraspNoise.none())
+        final = [r for r in records if r["outcome"] != "pending"]
+        assert [r["outcome"] for r in final] == ["kept-policy-grasp"], final
+        assert final[0]["pre_frame_from"] == "shadow"
+        cube = env.unwrapped.cubeA.pose.raw_pose.clone()
+        expert = ScriptedExpert(env, noise=GraspNoise.none())
+        env.reset(seed=0)
+        expert.reset(0)
+        plain = []
+        for _ in range(expert.horizon + 30):
+            env.step(expert.act())
+            plain.append(env.unwrapped.agent.tcp.pose.to_transformation_matrix()[0].cpu().numpy())
+        np.testing.assert_array_equal(np.stack(tcps), np.stack(plain))
+        assert torch.equal(env.unwrapped.cubeA.pose.raw_pose, cube)
+    finally:
+        env.close()
+
+
+def test_the_shadow_renders_the_restored_frame_without_touching_the_env(state_env):
+    from ms_graspcorrect.correction.shadow import ShadowScene, pre_grasp_frame
+    from ms_graspcorrect.correction.snapshots import SnapshotRing
+    from ms_graspcorrect.grasp_moment import HAND_CAMERA
+
+    env = state_env("StackCups-v2")
+    ring = SnapshotRing(env, "physx", 10)
+    shadow = ShadowScene(env, HAND_CAMERA, ring.kind)
+    expert = ScriptedExpert(env, noise=GraspNoise.none())
+    env.reset(seed=4)
+    shadow.begin_episode(dict(seed=4))
+    expert.reset(4)
+    for _ in range(40):
+        ring.take()
+        env.step(expert.act())
+    before = env.unwrapped.scene.px.pack()
+    twin, tcp_twin, how = pre_grasp_frame(env, ring, shadow, 0, True)
+    assert how == "shadow" and env.unwrapped.scene.px.pack() == before
+    own, tcp_own, how = pre_grasp_frame(env, ring, shadow, 0, False)
+    assert how == "restore"
+    np.testing.assert_array_equal(twin.rgb, own.rgb)
+    np.testing.assert_array_equal(twin.segmentation, own.segmentation)
+    np.testing.assert_array_equal(tcp_twin, tcp_own)
+    shadow.begin_episode(dict(seed=None))  # an unseeded episode cannot be drawn again: rewind instead
+    assert not shadow.available and pre_grasp_frame(env, ring, shadow, 0, True)[2] == "restore"
+    shadow.close()

@@ -1,0 +1,81 @@
+"""A second copy of the env that renders past states, so the hook never rewinds the real one.
+
+The gate needs the hand camera W steps before the grasp, o_t(g)-W. Rendering it by restoring the
+simulator to a snapshot and back is not exact: PhysX's contact caches and warm-start impulses are
+not in a packed state, so a grasp the hook then keeps is not the policy's grasp bit for bit, and
+with a cup wedged on a jaw that difference flipped successes into failures (StackCups-v2,
+docs/results.md). The shadow is the same env made again from its registration (``env.spec``),
+reset with the episode's seed and options (the same scene, the same colours); a snapshot is
+unpacked into *its* physics and rendered there, and the real simulator is never touched.
+
+It needs a spec to make the env from, one env, snapshots of the whole scene (``physx``: a packed
+CPU PhysX state, or ``full``: ManiSkill's state dict) and an episode reset with an explicit seed
+(to draw the same scene). Otherwise ``available`` is False and the hook falls back to restoring
+its own simulator, as before.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+from ms_graspcorrect.cameras import CameraFrame, capture
+
+
+class ShadowScene:
+    """Renders ``camera`` at a packed PhysX state of ``env``'s episode, in a twin env."""
+
+    def __init__(self, env, camera: str, snapshot_kind: str):
+        self.spec = getattr(env, "spec", None) or getattr(env.unwrapped, "spec", None)
+        self.camera = camera
+        self.kind = snapshot_kind
+        self._whole_scene = env.unwrapped.num_envs == 1 and snapshot_kind in ("physx", "full")
+        self._twin = None
+        self._reset_kwargs: dict | None = None
+        self._synced = False
+
+    @property
+    def available(self) -> bool:
+        return self.spec is not None and self._whole_scene and self._reset_kwargs is not None
+
+    def begin_episode(self, reset_kwargs: dict) -> None:
+        """The real env was reset with ``reset_kwargs``; the twin follows when it is next needed."""
+        seeded = reset_kwargs.get("seed") is not None
+        self._reset_kwargs = dict(reset_kwargs) if seeded else None
+        self._synced = False
+
+    def render(self, state) -> tuple[CameraFrame, object]:
+        """The camera's frame at snapshot ``state`` (of the ring's kind) and the twin's TCP pose there."""
+        if not self.available:
+            raise RuntimeError("the shadow scene needs a spec, one env, whole-scene snapshots and a seeded reset")
+        if self._twin is None:
+            self._twin = gym.make(self.spec.id, **dict(self.spec.kwargs, render_mode=None))
+        u = self._twin.unwrapped
+        if not self._synced:
+            self._twin.reset(**self._reset_kwargs)
+            self._synced = True
+        if self.kind == "physx":
+            u.scene.px.unpack(state)
+        else:
+            u.set_state_dict(state)
+        frame = capture(self._twin, [self.camera])[self.camera]
+        return frame, u.agent.tcp.pose
+
+    def close(self) -> None:
+        if self._twin is not None:
+            self._twin.close()
+            self._twin = None
+
+
+def pre_grasp_frame(env, snapshots, shadow: ShadowScene, b: int, use_shadow: bool) -> tuple[CameraFrame, np.ndarray, str]:
+    """o_t(g)-W of env ``b`` (the ring's oldest snapshot), the TCP's 4x4 pose there, and how it
+    was rendered: ``"shadow"`` (in the twin) or ``"restore"`` (``env`` rewound and put back)."""
+    if use_shadow and shadow.available:
+        frame, tcp = shadow.render(snapshots.oldest)
+        return frame[0], tcp.to_transformation_matrix()[0].cpu().numpy(), "shadow"
+    u, now = env.unwrapped, snapshots.newest
+    snapshots.restore(snapshots.oldest)
+    frame = capture(env, [shadow.camera])[shadow.camera][b]
+    tcp = u.agent.tcp.pose.to_transformation_matrix()[b].cpu().numpy()
+    snapshots.restore(now)
+    return frame, tcp, "restore"
