@@ -134,9 +134,13 @@ class SortShapeV2Env(GraspTaskEnv):
         "slot the {variation} into the shape sorter",
     )
     SORTER_HALF = (0.125, 0.05)
+    # The lid 4.5 cm up (v1's 7.5): grasping a 2 cm shape, the hand's underside is 5.3 cm over the
+    # table and 20 cm wide, and it came down on a taller sorter 8 cm away.
     LID_Z, LID_T = 0.045, 0.01
     HOLE_PITCH = 0.046  # the holes' centres along the lid's x, one square cell each
-    DENSITY = 1500.0
+    DENSITY = 1500.0  # 7-14 g a shape
+    # At the scene's 15 the Panda's grip sank 1-4 mm into a shape, which turned or slid in the
+    # hand and was kicked sideways when let go; at 60, 0.2-0.5 mm.
     SOLVER_ITERATIONS = 60
     GRASP_DEPTH = 0.005  # the TCP this far below a shape's top: the fingertips 6.6 mm above its base
 
