@@ -34,19 +34,20 @@ def test_perception_trigger_fires_at_the_experts_grasp_step(state_env, task):
 
 
 class _PoseGuard:
-    """Makes every actor's pose (and state) raise while active: ground truth is off limits."""
+    """Makes every actor's pose (and state) in ``env``'s scene raise while active: ground truth is
+    off limits. (The hook's twin env, which renders o_t(g)-W, resets and renders its own scene.)"""
 
-    def __init__(self, monkeypatch):
+    def __init__(self, monkeypatch, env):
         self.active = False
-        guard = self
+        guard, scene = self, env.unwrapped.scene
 
         def pose(actor):
-            if guard.active:
+            if guard.active and actor.scene is scene:
                 raise AssertionError(f"read the pose of actor {actor.name!r}")
             return _POSE.fget(actor)
 
         def get_state(actor):
-            if guard.active:
+            if guard.active and actor.scene is scene:
                 raise AssertionError(f"read the state of actor {actor.name!r}")
             return _GET_STATE(actor)
 
@@ -75,7 +76,7 @@ def test_trigger_and_correction_read_no_object_pose(state_env, monkeypatch):
     task's bad grasp is still found and corrected (the detection, goal and action stages see only
     the hand camera, the TCP and the joints)."""
     env = state_env("StackCube-v1")
-    guard = _PoseGuard(monkeypatch)
+    guard = _PoseGuard(monkeypatch, env)
     hooked = GuardedHook(env, CorrectionConfig(grasp_prior=None, compose_goal=True))
     hooked.guard = guard
     original = hooked.trigger.between_jaws
