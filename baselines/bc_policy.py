@@ -132,11 +132,10 @@ def collect_demos(task: str, n: int, path: Path, progress: bool = True) -> dict[
 
     Seeds start at 100000 so that no demonstration scene is an evaluation scene.
     """
-    from ms_graspcorrect.envs import check_single_grasp
+    from ms_graspcorrect.baselines import ScriptedExpert
+    from ms_graspcorrect.envs import check_single_grasp, make_env
 
     check_single_grasp(task)
-    from ms_graspcorrect.baselines import ScriptedExpert
-    from ms_graspcorrect.envs import make_env
 
     data = dict(np.load(path)) if path.is_file() else dict(obs=np.zeros((0, 0), np.float32), act=np.zeros((0, 8), np.float32),
                                                              episode=np.zeros(0, np.int64))

@@ -80,11 +80,10 @@ def collect_keyframes(task: str, n: int, path: Path, noise: float = 0.0, progres
     ``noise`` > 0 varies the demonstrated grasps (:meth:`GraspNoise.scaled` of the default noise,
     e.g. 0.4: up to 10 mm and 8 deg) with an expert that plans the rest from the grasp it made
     (``aware``), as varied human demonstrations would be; 0 gives the clean expert's."""
-    from ms_graspcorrect.envs import check_single_grasp
+    from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
+    from ms_graspcorrect.envs import check_single_grasp, make_env
 
     check_single_grasp(task)
-    from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
-    from ms_graspcorrect.envs import make_env
 
     data = dict(np.load(path)) if path.is_file() else {}
     if data and float(data.get("noise", 0.0)) != noise:

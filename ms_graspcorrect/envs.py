@@ -22,7 +22,6 @@ def episode_steps(task: str) -> int:
     return max(MAX_STEPS, int(gym.spec(task).max_episode_steps or 0))
 
 
-
 def task_grasps(task: str) -> int:
     """The most grasps an episode of ``task`` needs (its env class's ``MAX_GRASPS``; 1 if unset)."""
     from mani_skill.utils.registration import REGISTERED_ENVS

@@ -39,6 +39,13 @@ def add_boxes(builder, boxes: Sequence[Box], color, density: float = 1000.0, col
         builder.add_box_visual(pose=pose, half_size=list(b.half), material=material(color))
 
 
+def add_posed_boxes(builder, posed: Sequence[tuple[sapien.Pose, tuple]], color, density: float = 1000.0):
+    """(pose, half size) boxes, turned as their poses say (a tube's or a cone's wall segments)."""
+    for pose, half in posed:
+        builder.add_box_collision(pose=pose, half_size=list(half), density=density)
+        builder.add_box_visual(pose=pose, half_size=list(half), material=material(color))
+
+
 def add_upright_cylinder(builder, radius, half_height, z, color, density=1000.0, collision=True):
     pose = sapien.Pose(p=[0.0, 0.0, z]) * Z_UP_CYLINDER
     if collision:
@@ -99,9 +106,7 @@ def build_cup(scene, name: str, outer_radius: float, height: float, color, wall:
     """
     builder = scene.create_actor_builder()
     add_upright_cylinder(builder, outer_radius, bottom / 2, bottom / 2, color, density)
-    for pose, half in tube_wall_boxes(outer_radius, wall, bottom, height):
-        builder.add_box_collision(pose=pose, half_size=list(half), density=density)
-        builder.add_box_visual(pose=pose, half_size=list(half), material=material(color))
+    add_posed_boxes(builder, tube_wall_boxes(outer_radius, wall, bottom, height), color, density)
     if handle is True:
         handle = mug_handle_boxes(outer_radius, height * 0.5, height * 0.9, opening=0.008)
     if handle:
@@ -143,9 +148,7 @@ def build_tapered_cup(scene, name: str, bottom_radius: float, top_radius: float,
     """A conical cup standing on its base at z=0 of its frame (:func:`tapered_cup_wall`)."""
     builder = scene.create_actor_builder()
     add_upright_cylinder(builder, bottom_radius, bottom / 2, bottom / 2, color, density)
-    for pose, half in tapered_cup_wall(bottom_radius, top_radius, wall, bottom, height):
-        builder.add_box_collision(pose=pose, half_size=list(half), density=density)
-        builder.add_box_visual(pose=pose, half_size=list(half), material=material(color))
+    add_posed_boxes(builder, tapered_cup_wall(bottom_radius, top_radius, wall, bottom, height), color, density)
     builder.initial_pose = sapien.Pose(p=[0, 0, 2.0])
     return _build(builder, name, "dynamic")
 

@@ -26,6 +26,8 @@ from pathlib import Path
 import numpy as np
 import sapien
 
+from .builders import material
+
 Polygon = np.ndarray  # (n, 2), counter-clockwise
 
 
@@ -195,8 +197,6 @@ def mesh_file(text: str) -> str:
 def add_prisms(builder, pieces: Sequence[Polygon], z0: float, z1: float, color, density: float = 1000.0):
     """Each convex polygon of ``pieces`` as a collision prism between heights ``z0`` and ``z1`` of
     the actor's frame, and all of them as one visual mesh."""
-    from .builders import material
-
     half = (z1 - z0) / 2
     for poly in pieces:
         if not is_convex(poly):

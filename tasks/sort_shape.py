@@ -96,13 +96,7 @@ class SortShapeEnv(GraspTaskEnv):
         self.sorter = builders.build_from_boxes(self.scene, "shape_sorter", lid + walls, (0.55, 0.4, 0.3, 1.0))
 
     def _place_objects(self, env_idx, options):
-        b = len(env_idx)
-        side = place_fixture(self.sorter, b, (-0.02, 0.05), (0.14, 0.17), 20.0)
-        xy = sample_separated_xy(b, len(self.shapes), (-0.12, 0.0), (0.12, 0.14), 0.075)
-        xy[:, :, 1] *= -side[:, None]
-        for i, shape in enumerate(self.shapes):
-            p = torch.cat([xy[:, i], torch.full((b, 1), HALF_H)], -1)
-            shape.set_pose(Pose.create_from_pq(p=p, q=yaw_quat(torch.rand(b) * math.pi)))
+        place_beside_sorter(self.sorter, self.shapes, len(env_idx), HALF_H, 0.075, math.pi)
 
     def _target_actors(self):
         return self.shapes, self.variation_index
@@ -136,6 +130,17 @@ class SortShapeEnv(GraspTaskEnv):
 
     def _is_placed(self):
         return inside_sorter(self.target_actor_pose, self.sorter.pose, self.SORTER_HALF, self.LID_Z - self.LID_T - HALF_H + 0.005)
+
+
+def place_beside_sorter(sorter, shapes, b: int, z: float, min_dist: float, max_yaw: float) -> None:
+    """Put the sorter on one side of the table (+-20 deg) and ``shapes`` on the other, ``min_dist``
+    apart, their centres at height ``z``, each turned at random in ``[0, max_yaw)``."""
+    side = place_fixture(sorter, b, (-0.02, 0.05), (0.14, 0.17), 20.0)
+    xy = sample_separated_xy(b, len(shapes), (-0.12, 0.0), (0.12, 0.14), min_dist)
+    xy[:, :, 1] *= -side[:, None]
+    for i, shape in enumerate(shapes):
+        p = torch.cat([xy[:, i], torch.full((b, 1), z)], -1)
+        shape.set_pose(Pose.create_from_pq(p=p, q=yaw_quat(torch.rand(b) * max_yaw)))
 
 
 def inside_sorter(obj: Pose, sorter: Pose, half_xy, below: float) -> torch.Tensor:

@@ -23,8 +23,8 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 
 from . import builders, prisms
-from .base import GraspTaskEnv, nearest_symmetric_yaw, place_fixture, quat_yaw, rotate_z, sample_separated_xy, top_down_grasp, yaw_quat
-from .sort_shape import inside_sorter
+from .base import GraspTaskEnv, nearest_symmetric_yaw, quat_yaw, rotate_z, top_down_grasp, yaw_quat
+from .sort_shape import inside_sorter, place_beside_sorter
 
 HEIGHT = 0.0209  # RLBench's cube, 20.89 mm; every shape is as tall
 CLEARANCE = 0.003  # per side, across every edge of a hole
@@ -180,13 +180,7 @@ class SortShapeV2Env(GraspTaskEnv):
         return b.build_kinematic(name="shape_sorter")
 
     def _place_objects(self, env_idx, options):
-        b = len(env_idx)
-        side = place_fixture(self.sorter, b, (-0.02, 0.05), (0.14, 0.17), 20.0)
-        xy = sample_separated_xy(b, len(self.shapes), (-0.12, 0.0), (0.12, 0.14), 0.07)
-        xy[:, :, 1] *= -side[:, None]
-        for i, shape in enumerate(self.shapes):
-            p = torch.cat([xy[:, i], torch.full((b, 1), HEIGHT / 2)], -1)
-            shape.set_pose(Pose.create_from_pq(p=p, q=yaw_quat(torch.rand(b) * 2 * math.pi)))
+        place_beside_sorter(self.sorter, self.shapes, len(env_idx), HEIGHT / 2, 0.07, 2 * math.pi)
 
     def _target_actors(self):
         return self.shapes, self.variation_index
