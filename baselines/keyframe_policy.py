@@ -13,7 +13,12 @@ demonstrations and not written for GraspCorrect:
   from the observation at that moment, and reaches it with the same joint-space planner as the
   expert (:func:`~ms_graspcorrect.motion.plan_joint_path`), with the demonstrations' timing;
 - it grasps wherever its regression puts the hand: a few millimetres to centimetres off, and
-  turned, which is the kind of grasp error the hook is for.
+  turned, which is the kind of grasp error the hook is for;
+- a task of several grasps (StackBlocks-v2's 2-4 blocks, StackCups-v2's 2 cups, PlaceCups-v2's
+  1-3 mugs) repeats the expert's segments once per grasp: keyframe ``g * K + k`` is segment ``k`` of
+  grasp ``g``, and an episode runs ``grasps_needed * K`` of them. How many grasps the episode needs
+  comes from the env (its variation, as the instruction would tell a language-conditioned policy);
+  which object to grasp next, from the observation (the task's current target).
 
 When the env has advanced without it (another controller drove the arm, e.g. the hook executing a
 correction), the policy takes its current keyframe as done and predicts the next one from the
@@ -74,16 +79,16 @@ def _base_frame_labels(expert) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def collect_keyframes(task: str, n: int, path: Path, noise: float = 0.0, progress: bool = True) -> dict[str, np.ndarray]:
     """``n`` expert episodes (seeds ``DEMO_SEED + i``); the successful ones become
-    demonstrations: obs (D, K, obs_dim) at each segment start, pose (D, K, 9), grip (D, K),
-    steps (K,), seed (D,). Tried seeds are remembered in ``tried`` so a rerun goes on.
+    demonstrations: obs (D, G * K, obs_dim) at each segment start, pose (D, G * K, 9), grip
+    (D, G * K), grasps (D,) made, steps (K,) per grasp's segment, seed (D,), with ``G`` the task's
+    most grasps and keyframes past a demonstration's last grasp zero-filled. Tried seeds are
+    remembered in ``tried`` so a rerun goes on.
 
     ``noise`` > 0 varies the demonstrated grasps (:meth:`GraspNoise.scaled` of the default noise,
     e.g. 0.4: up to 10 mm and 8 deg) with an expert that plans the rest from the grasp it made
     (``aware``), as varied human demonstrations would be; 0 gives the clean expert's."""
     from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
-    from ms_graspcorrect.envs import check_single_grasp, make_env
-
-    check_single_grasp(task)
+    from ms_graspcorrect.envs import make_env, task_grasps
 
     data = dict(np.load(path)) if path.is_file() else {}
     if data and float(data.get("noise", 0.0)) != noise:
@@ -92,28 +97,39 @@ def collect_keyframes(task: str, n: int, path: Path, noise: float = 0.0, progres
     tried = int(data.get("tried", 0))
     if tried >= n:
         return data
+    most = task_grasps(task)
     env = make_env(task)
     expert = ScriptedExpert(env, noise=GraspNoise.scaled(noise) if noise > 0 else None, noise_seed=1, aware=True)
-    rows = {k: list(data[k]) for k in ("obs", "pose", "grip", "seed")} if data else dict(obs=[], pose=[], grip=[], seed=[])
+    names = ("obs", "pose", "grip", "grasps", "seed")
+    rows = {k: list(data[k]) for k in names} if data else {k: [] for k in names}
+    if data and "grasps" not in data:  # written before tasks of several grasps: one each
+        rows["grasps"] = [1] * len(rows["seed"])
     steps = data.get("steps")
     for i in tqdm(range(tried, n), desc=f"keyframe demos {task}", disable=not progress):
         seed = DEMO_SEED + i
         obs, _ = env.reset(seed=seed)
         expert.reset(seed)
-        starts = [0] + list(expert.segment_ends[:-1])
-        pose, grip, seg_steps = _base_frame_labels(expert)
-        seen, info = [], {}
-        for t in range(expert.horizon):
-            if t in starts:
+        labels, seen, info, grasp, t, start, starts = [], [], {}, -1, 0, 0, ()
+        while not expert.finished:
+            action = expert.act()  # plans the next grasp, from the scene in ``obs``, when one ends
+            if expert.grasp_index != grasp:
+                grasp, start = expert.grasp_index, t
+                starts = {0, *expert.segment_ends[:-1]}
+                labels.append(_base_frame_labels(expert))
+            if t - start in starts:
                 seen.append(obs[0].cpu().numpy())
-            obs, _, _, _, info = env.step(expert.act())
-        if bool(info["success"][0]) and not expert.ik_failed.any():
-            if steps is not None and (len(seg_steps) != len(steps) or (seg_steps != steps).any()):
-                raise RuntimeError(f"{task}: the expert's segments changed between demonstrations")
-            steps = seg_steps
-            rows["obs"].append(np.stack(seen).astype(np.float32))
-            rows["pose"].append(pose)
-            rows["grip"].append(grip)
+            obs, _, _, _, info = env.step(action)
+            t += 1
+        if bool(info["success"][0]) and not expert.ik_failed_any.any():
+            for _, _, seg_steps in labels:
+                if steps is not None and (len(seg_steps) != len(steps) or (seg_steps != steps).any()):
+                    raise RuntimeError(f"{task}: the expert's segments changed between grasps or demonstrations")
+                steps = seg_steps
+            pad = lambda a: np.concatenate([a, np.zeros((len(steps) * most - len(a),) + a.shape[1:], a.dtype)])  # noqa: E731
+            rows["obs"].append(pad(np.stack(seen).astype(np.float32)))
+            rows["pose"].append(pad(np.concatenate([p for p, _, _ in labels])))
+            rows["grip"].append(pad(np.concatenate([g for _, g, _ in labels])))
+            rows["grasps"].append(len(labels))
             rows["seed"].append(seed)
         if (i + 1) % 10 == 0 or i + 1 == n:
             if rows["seed"]:
@@ -125,6 +141,13 @@ def collect_keyframes(task: str, n: int, path: Path, noise: float = 0.0, progres
     return dict(np.load(path))
 
 
+def _made_keyframes(data: dict[str, np.ndarray]) -> np.ndarray:
+    """(D, G * K) bool: the keyframes each demonstration made (the rest are padding)."""
+    d, kt = data["grip"].shape
+    grasps = data.get("grasps", np.ones(d, np.int64))
+    return np.arange(kt)[None] < (grasps * len(data["steps"]))[:, None]
+
+
 def _inputs(obs: torch.Tensor, k: int | torch.Tensor, num_keyframes: int) -> torch.Tensor:
     k = torch.as_tensor(k).reshape(-1).expand(obs.shape[0])
     return torch.cat([obs, torch.nn.functional.one_hot(k.long(), num_keyframes).float()], -1)
@@ -132,12 +155,15 @@ def _inputs(obs: torch.Tensor, k: int | torch.Tensor, num_keyframes: int) -> tor
 
 class KeyframePolicy:
     """``reset(seed)`` after ``env.reset``, then ``act(obs) -> (B, 8)`` pd_joint_pos targets and
-    gripper command. All envs of a batch share the keyframe clock."""
+    gripper command. All envs of a batch share the keyframe clock (and make the most grasps any
+    of them needs)."""
 
     def __init__(self, net: BCNet, ck: dict, env=None):
         self.net, self.ck = net.eval(), ck
         self.stats = ck["stats"]
+        #: fixed step counts (None: sized by distance) of one grasp's segments
         self.steps = [None if s < 0 else int(s) for s in ck["steps"]]
+        self.max_grasps = int(ck.get("max_grasps", 1))
         self.grip_values = torch.as_tensor(ck["grip_values"])
         self.env = env
         self.ik = None
@@ -158,11 +184,23 @@ class KeyframePolicy:
         return cls(net, ck, env)
 
     @property
-    def num_keyframes(self) -> int:
+    def keyframes_per_grasp(self) -> int:
         return len(self.steps)
+
+    @property
+    def num_keyframes(self) -> int:
+        """Keyframes of the present episode: one grasp's for each grasp the task needs when the
+        episode starts (counted once: a task's ``grasps_needed`` counts the grasps *still*
+        needed, and falls as objects are placed)."""
+        if self._episode_keyframes is not None:
+            return self._episode_keyframes
+        needed = getattr(self.env.unwrapped, "grasps_needed", None) if self.env is not None else None
+        grasps = self.max_grasps if needed is None else int(torch.as_tensor(needed).max())
+        return self.keyframes_per_grasp * min(max(grasps, 1), self.max_grasps)
 
     def reset(self, seed: int | None = None) -> None:
         self.k, self._plan, self._pos, self._last_step, self._held = -1, None, 0, None, 0
+        self._episode_keyframes = None
 
     @torch.no_grad()
     def predict(self, obs, k: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -175,7 +213,7 @@ class KeyframePolicy:
             raise ValueError(f"observation has {obs.shape[-1]} features; this policy was trained on "
                              f"{s['obs_mean'].shape[0]} (another task or obs mode?)")
         obs = obs.reshape(-1, s["obs_mean"].shape[0])
-        x = _inputs((obs - s["obs_mean"]) / s["obs_std"], k, self.num_keyframes)
+        x = _inputs((obs - s["obs_mean"]) / s["obs_std"], k, self.keyframes_per_grasp * self.max_grasps)
         y = self.net(x) * s["y_std"] + s["y_mean"]
         m = torch.eye(4).repeat(len(y), 1, 1)
         m[:, :3, :3] = rotation_6d_to_matrix(y[:, 3:9])
@@ -191,11 +229,14 @@ class KeyframePolicy:
 
         u = self.env.unwrapped
         self.ik = self.ik or PandaIK(device=u.device)
+        if self.k < 0:
+            self._episode_keyframes = self.num_keyframes  # the episode's count, before anything is placed
         self.k += 1
         m, grip = self.predict(obs, self.k)
         local = Pose.create_from_pq(p=m[:, :3, 3], q=matrix_to_quat(m[:, :3, :3]).float())
         target = u.agent.robot.pose * local.to(u.device)
-        path = plan_joint_path(u.agent, self.ik, [(target, self.steps[self.k], grip[:, None].to(u.device))])
+        path = plan_joint_path(u.agent, self.ik, [(target, self.steps[self.k % self.keyframes_per_grasp],
+                                                         grip[:, None].to(u.device))])
         self._plan, self._pos = path.targets.to(u.device), 0
 
     @torch.no_grad()
@@ -222,19 +263,21 @@ class KeyframePolicy:
 
 def train(task: str, data: dict[str, np.ndarray], out: Path, config: KeyframeConfig = KeyframeConfig(),
           progress: bool = True) -> dict:
-    """Fit the keyframe MLP on all but a held-out ``config.holdout`` of the demonstrations; write
-    the checkpoint and the held-out errors per keyframe. Returns those errors."""
+    """Fit the keyframe MLP on all but a held-out ``config.holdout`` of the demonstrations (the
+    keyframes each made); write the checkpoint and the held-out errors per keyframe. Returns those
+    errors."""
     d, k_n, obs_dim = data["obs"].shape
+    made = torch.as_tensor(_made_keyframes(data))
     rng = np.random.default_rng(config.seed)
     order = rng.permutation(d)
-    n_test = int(round(config.holdout * d)) if d >= 10 else 0
+    n_test = int(round(config.holdout * d)) if d >= 4 else 0
     test, fit = order[:n_test], order[n_test:]
     obs = torch.as_tensor(data["obs"])
     y = torch.cat([torch.as_tensor(data["pose"]), torch.as_tensor(data["grip"])[..., None]], -1)
-    o_fit, y_fit = obs[fit].reshape(-1, obs_dim), y[fit].reshape(-1, 10)
+    o_fit, y_fit = obs[fit][made[fit]], y[fit][made[fit]]
     stats = dict(obs_mean=o_fit.mean(0), obs_std=o_fit.std(0).clamp(min=1e-3), y_mean=y_fit.mean(0),
                  y_std=y_fit.std(0).clamp(min=1e-3))
-    ks = torch.arange(k_n).repeat(len(fit))
+    ks = torch.arange(k_n).repeat(len(fit), 1)[made[fit]]
     x = _inputs((o_fit - stats["obs_mean"]) / stats["obs_std"], ks, k_n)
     torch.manual_seed(config.seed)
     net = BCNet(x.shape[1], 10, config.hidden, config.layers)
@@ -246,7 +289,8 @@ def train(task: str, data: dict[str, np.ndarray], out: Path, config: KeyframeCon
                    config.seed, f"keyframe {task}", progress, weight_decay=config.weight_decay,
                    augment=augment if config.obs_noise > 0 else None)
     ck = dict(weights=net.state_dict(), stats=stats, config=asdict(config), task=task, in_dim=x.shape[1],
-              steps=data["steps"].tolist(), grip_values=np.unique(data["grip"]).tolist(),
+              steps=data["steps"].tolist(), max_grasps=k_n // len(data["steps"]),
+              grip_values=np.unique(data["grip"][made.numpy()]).tolist(),
               demos=int(len(fit)), held_out_seeds=data["seed"][test].tolist())
     save_checkpoint(ck, out / "keyframe.pt")
     report = dict(task=task, demos=int(len(fit)), held_out=int(n_test), per_keyframe=[])
@@ -256,11 +300,14 @@ def train(task: str, data: dict[str, np.ndarray], out: Path, config: KeyframeCon
 
         policy = KeyframePolicy(net, ck)
         for k in range(k_n):
-            m, _ = policy.predict(obs[test, k], k)
-            true = y[test, k]
+            rows = test[made[test, k].numpy()]
+            if not len(rows):
+                continue  # no held-out demonstration made this many grasps
+            m, _ = policy.predict(obs[rows, k], k)
+            true = y[rows, k]
             pos = (m[:, :3, 3] - true[:, :3]).norm(dim=-1) * 1000
             rot = torch.rad2deg(quat_angle(matrix_to_quat(m[:, :3, :3]), matrix_to_quat(rotation_6d_to_matrix(true[:, 3:9]))))
-            report["per_keyframe"].append(dict(keyframe=k, pos_mm_median=round(float(pos.median()), 2),
+            report["per_keyframe"].append(dict(keyframe=k, held_out=int(len(rows)), pos_mm_median=round(float(pos.median()), 2),
                                                pos_mm_max=round(float(pos.max()), 2),
                                                rot_deg_median=round(float(rot.median()), 2),
                                                rot_deg_max=round(float(rot.max()), 2)))
@@ -287,7 +334,7 @@ def main(argv=None) -> None:
         data = collect_keyframes(task, args.demos, (args.demo_dir or args.out) / task / "keyframes.npz", args.demo_noise)
         if args.train_demos is not None:
             keep = data["seed"] < DEMO_SEED + args.train_demos
-            data = {k: v[keep] if k in ("obs", "pose", "grip", "seed") else v for k, v in data.items()}
+            data = {k: v[keep] if k in ("obs", "pose", "grip", "grasps", "seed") else v for k, v in data.items()}
         report = train(task, data, args.out / task, KeyframeConfig(steps=args.steps, obs_noise=args.obs_noise))
         for row in report["per_keyframe"]:
             print(task, row)

@@ -14,12 +14,12 @@ import tyro
 from ms_graspcorrect.cli.errors import guarded
 from ms_graspcorrect.envs import check_task
 from ms_graspcorrect.evaluation import goal as goal_eval
-from ms_graspcorrect.tasks import TASK_IDS
+from ms_graspcorrect.tasks import V2_TASK_IDS
 
 
 @dataclass
 class Args:
-    tasks: tuple[str, ...] = TASK_IDS
+    tasks: tuple[str, ...] = V2_TASK_IDS
     """Task ids."""
     seeds: int = 50
     """Seeds 0 .. seeds-1 per task."""

@@ -69,12 +69,12 @@ def evaluate(tasks, seeds, out: Path, configs: dict[str, DetectionConfig] | None
     configs. Rows are appended to ``out/detections.jsonl`` as they finish; a rerun resumes.
     """
     configs = ABLATIONS if configs is None else configs
-    from ms_graspcorrect.tasks import TASK_IDS
+    from ms_graspcorrect.tasks import TASK_IDS, V2_TASK_IDS
 
-    unsupported = [t for t in tasks if t not in TASK_IDS]
+    unsupported = [t for t in tasks if t not in TASK_IDS + V2_TASK_IDS]
     if unsupported:
         raise ValueError(f"detection evaluation needs a task with a target segmentation id and a description; "
-                         f"{unsupported} have none. Available: {', '.join(TASK_IDS)}.")
+                         f"{unsupported} have none. Available: {', '.join(V2_TASK_IDS + TASK_IDS)}.")
     out.mkdir(parents=True, exist_ok=True)
     path = out / "detections.jsonl"
     done = {(r["task"], r["seed"], r["config"]) for r in read_results(path)}

@@ -135,12 +135,12 @@ def evaluate(tasks, seeds, out: Path, configs: dict[str, GoalConfig] | None = No
 
     With ``lama_weights``, a ``lama`` config (LaMa inpainting) joins the defaults.
     """
-    from ms_graspcorrect.tasks import TASK_IDS
+    from ms_graspcorrect.tasks import TASK_IDS, V2_TASK_IDS
 
-    unsupported = [t for t in tasks if t not in TASK_IDS]
+    unsupported = [t for t in tasks if t not in TASK_IDS + V2_TASK_IDS]
     if unsupported:
         raise ValueError(f"goal evaluation needs a task with a target segmentation id; {unsupported} have none. "
-                         f"Available: {', '.join(TASK_IDS)}.")
+                         f"Available: {', '.join(V2_TASK_IDS + TASK_IDS)}.")
     configs = dict(CONFIGS if configs is None else configs)
     if lama_weights is not None:
         configs["lama"] = replace(GoalConfig(), inpainter="lama", lama_weights=str(lama_weights))

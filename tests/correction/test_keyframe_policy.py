@@ -64,3 +64,43 @@ def test_the_policy_drives_the_env_and_the_hook_takes_over_at_its_grasp(trained,
     # It reached its grasp (the hook fired on its close command) and went on to its last keyframe.
     assert row["outcome"] in ("corrected", "kept-policy-grasp") and row["step"] > 20
     assert policy.k == policy.num_keyframes - 1 and policy.done
+
+
+def report_seed(folder):
+    (seed,) = torch.load(folder / "keyframe.pt", weights_only=False)["held_out_seeds"]
+    return seed
+
+
+def test_a_task_of_several_grasps_gives_one_grasps_keyframes_per_grasp(tmp_path, state_env):
+    """PlaceCups-v2 places 1, 2 or 3 mugs: a demonstration holds one grasp's segments per mug,
+    zero-filled past its last, and the policy runs as many grasps as the episode's variation needs."""
+    task = "PlaceCups-v2"
+    data = collect_keyframes(task, 4, tmp_path / task / "keyframes.npz", progress=False)
+    d, kt, _ = data["obs"].shape
+    k = len(data["steps"])
+    assert kt == 3 * k and set(data["grasps"].tolist()) <= {1, 2, 3} and len(set(data["grasps"].tolist())) >= 2
+    for row, grasps in enumerate(data["grasps"]):
+        assert (data["obs"][row, grasps * k:] == 0).all() and (data["obs"][row, :grasps * k] != 0).any(-1).all()
+        # each grasp starts with the gripper open above its mug and closes on it at the same keyframe
+        assert (data["grip"][row, :grasps * k].reshape(grasps, k) == data["grip"][row, :k]).all()
+    report = train(task, data, tmp_path / task, KeyframeConfig(steps=300, hidden=64, holdout=0.25), progress=False)
+    # the held-out demonstration is scored on the keyframes it made, and on no padding
+    held_out = int(data["grasps"][list(data["seed"]).index(report_seed(tmp_path / task))])
+    assert [r["keyframe"] for r in report["per_keyframe"]] == list(range(held_out * k))
+    env = state_env(task)
+    policy = load_policy(f"keyframe:{tmp_path}", env, task)
+    assert policy.max_grasps == 3 and policy.keyframes_per_grasp == k
+    env.reset(seed=3, options={"variation": "2"})
+    policy.reset(3)
+    assert policy.num_keyframes == 2 * k
+    run_episode(env, None, policy, seed=3, options={"variation": "2"})
+    assert policy.k == 2 * k - 1 and policy.done
+    # The count is the episode's at its start: grasps_needed counts the mugs still to place and
+    # falls as they hang, which must not end the episode early.
+    obs, _ = env.reset(seed=4, options={"variation": "3"})
+    policy.reset(4)
+    policy.act(obs)
+    env.unwrapped.reset(seed=4, options={"variation": "1"})  # the env now needs one grasp
+    assert int(env.unwrapped.grasps_needed.max()) == 1 and policy.num_keyframes == 3 * k
+    policy.reset(4)
+    assert policy.num_keyframes == k
