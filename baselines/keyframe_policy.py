@@ -33,7 +33,6 @@ keyframe errors to ``<out>/<task>/keyframe_eval.json``.
 
 from __future__ import annotations
 
-import argparse
 import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -43,9 +42,8 @@ import torch
 from tqdm import tqdm
 
 from .bc_policy import BCNet, fit_regression, matrix_to_rotation_6d, rotation_6d_to_matrix, save_checkpoint, save_npz
+from .demos import DEMO_SEED, demo_arguments
 
-#: demonstration seeds start here, so that no demonstration scene is an evaluation scene
-DEMO_SEED = 100000
 
 
 @dataclass(frozen=True)
@@ -316,11 +314,7 @@ def train(task: str, data: dict[str, np.ndarray], out: Path, config: KeyframeCon
 
 
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--task", nargs="+", required=True)
-    ap.add_argument("--demos", type=int, default=150, help="expert episodes to try (failed ones are dropped)")
-    ap.add_argument("--demo-noise", type=float, default=0.0,
-                    help="vary the demonstrated grasps: this fraction of the default grasp noise (0: clean)")
+    ap = demo_arguments(__doc__, 150)
     ap.add_argument("--train-demos", type=int, default=None,
                     help="train on the demonstrations of the first N tried seeds only (default: all)")
     ap.add_argument("--demo-dir", type=Path, default=None,

@@ -1,0 +1,145 @@
+"""Scripted-expert demonstrations in ManiSkill's own trajectory format, resumable.
+
+Each successful episode of the scripted expert (clean, or "varied" with a fraction of the default
+grasp noise, planned from the grasp it made, as the keyframe policy's demonstrations are) is
+recorded by ManiSkill's :class:`~mani_skill.utils.wrappers.record.RecordEpisode`: actions in
+``pd_joint_pos``, the flat state observations, env states, rewards and the reset's seed, in the
+``.h5`` + ``.json`` pair that ``mani_skill.trajectory`` reads (``replay_trajectory`` replays them
+and converts their control mode; run it as ``python -m ms_graspcorrect.maniskill
+replay_trajectory`` so that this package's tasks are registered). Failed episodes are dropped,
+as ManiSkill's motion-planning demos do.
+
+Episodes are recorded in chunks of ``chunk`` seeds under ``<out>/<task>/chunks/``; a chunk's
+files are renamed into place only when it is whole, so an interrupted run redoes at most one
+chunk. When every chunk is in, ``mani_skill.trajectory.merge_trajectory`` merges them into
+``<out>/<task>/trajectory.h5`` + ``.json`` (episode ids renumbered from 0)::
+
+    python -m ms_graspcorrect.baselines.demos --task StackBlocks-v2 PlaceCups-v2 --demos 200 --demo-noise 0.4 --out demos
+
+``<out>/<task>/demos.json`` records the settings; a rerun with other settings is refused.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+from tqdm import tqdm
+
+#: demonstration seeds start here, so that no demonstration scene is an evaluation scene
+DEMO_SEED = 100000
+TRAJECTORY = "trajectory"
+
+
+def _settings(task: str, noise: float, chunk: int) -> dict:
+    return dict(task=task, noise=float(noise), chunk=int(chunk), first_seed=DEMO_SEED, control_mode="pd_joint_pos",
+                obs_mode="state", expert="ScriptedExpert(aware=True, noise_seed=1)")
+
+
+def _check_settings(folder: Path, settings: dict) -> None:
+    path = folder / "demos.json"
+    if path.is_file():
+        old = json.loads(path.read_text())
+        diff = [f"{k}: was {old.get(k)!r}, now {v!r}" for k, v in settings.items() if old.get(k) != v]
+        if diff:
+            raise ValueError(f"{folder} holds demonstrations made with other settings ({'; '.join(diff)}); "
+                             f"use another --out")
+    else:
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(settings, indent=1))
+        os.replace(tmp, path)
+
+
+def _record_chunk(task: str, noise: float, first: int, count: int, folder: Path) -> int:
+    """Episodes of seeds ``DEMO_SEED + first ...`` into ``folder/chunk_<first>.h5/.json``; returns
+    how many were kept. Its own env: closing the recorder closes the env it wraps."""
+    from mani_skill.utils.wrappers.record import RecordEpisode
+
+    from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
+    from ms_graspcorrect.envs import episode_steps, make_env
+
+    env = make_env(task, max_episode_steps=episode_steps(task))
+    expert = ScriptedExpert(env, noise=GraspNoise.scaled(noise) if noise > 0 else None, noise_seed=1, aware=True)
+    source_desc = f"ms-graspcorrect scripted expert, grasp noise scale {noise:g} (aware)"
+
+    name = f"chunk_{first:06d}"
+    part = f"{name}.part"
+    for suffix in (".h5", ".json"):
+        (folder / (part + suffix)).unlink(missing_ok=True)
+    recorder = RecordEpisode(env, str(folder), trajectory_name=part, save_video=False, save_on_reset=False,
+                             source_type="motionplanning", source_desc=source_desc)
+    kept = 0
+    for seed in range(DEMO_SEED + first, DEMO_SEED + first + count):
+        recorder.reset(seed=seed)
+        expert.reset(seed)
+        info = {}
+        while not expert.finished:
+            _, _, _, _, info = recorder.step(expert.act())
+        ok = bool(info["success"][0]) and not expert.ik_failed_any.any()
+        recorder.flush_trajectory(save=ok)
+        kept += ok
+    recorder.close()
+    # The .json last: a chunk whose .json is in place is whole.
+    os.replace(folder / (part + ".h5"), folder / (name + ".h5"))
+    os.replace(folder / (part + ".json"), folder / (name + ".json"))
+    return kept
+
+
+def record_demos(task: str, n: int, out: Path, noise: float = 0.0, chunk: int = 10, progress: bool = True) -> Path:
+    """``n`` expert episodes of ``task`` (seeds ``DEMO_SEED`` on), the successful ones recorded;
+    returns the merged ``<out>/<task>/trajectory.h5``. ``noise`` > 0 varies the grasps
+    (:meth:`GraspNoise.scaled`, e.g. 0.4: up to 10 mm and 8 deg)."""
+    from mani_skill.trajectory.merge_trajectory import merge_trajectories
+
+    if n < 1 or chunk < 1:
+        raise ValueError(f"need at least one demonstration and a chunk of at least one (got {n}, {chunk})")
+    folder = Path(out) / task
+    _check_settings(folder, _settings(task, noise, chunk))
+    chunks = folder / "chunks"
+    chunks.mkdir(exist_ok=True)
+    starts = list(range(0, n, chunk))
+    todo = [s for s in starts if not (chunks / f"chunk_{s:06d}.json").is_file()]
+    bar = tqdm(total=n, initial=n - sum(min(chunk, n - s) for s in todo), desc=f"demos {task}", disable=not progress)
+    for s in todo:
+        kept = _record_chunk(task, noise, s, min(chunk, n - s), chunks)
+        bar.update(min(chunk, n - s))
+        bar.set_postfix(last_chunk_kept=kept)
+    bar.close()
+    parts = [str(chunks / f"chunk_{s:06d}.h5") for s in starts]
+    parts = [p for p in parts if json.loads(Path(p).with_suffix(".json").read_text())["episodes"]]
+    if not parts:
+        raise RuntimeError(f"{task}: none of {n} expert episodes succeeded; no demonstrations")
+    merged = folder / f"{TRAJECTORY}.h5"
+    tmp = folder / f"{TRAJECTORY}.part.h5"
+    merge_trajectories(str(tmp), parts)  # writes its .json beside the .h5
+    os.replace(tmp, merged)
+    os.replace(tmp.with_suffix(".json"), merged.with_suffix(".json"))
+    return merged
+
+
+def demo_arguments(description: str, demos: int) -> argparse.ArgumentParser:
+    """A command line with the demonstration options every command that makes them shares."""
+    ap = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--task", nargs="+", required=True)
+    ap.add_argument("--demos", type=int, default=demos, help="expert episodes to try (failed ones are dropped)")
+    ap.add_argument("--demo-noise", type=float, default=0.0,
+                    help="vary the demonstrated grasps: this fraction of the default grasp noise (0: clean)")
+    return ap
+
+
+def main(argv=None) -> None:
+    ap = demo_arguments(__doc__, 200)
+    ap.add_argument("--chunk", type=int, default=10, help="episodes per resumable chunk")
+    ap.add_argument("--out", type=Path, default=Path("demos"))
+    args = ap.parse_args(argv)
+    for task in args.task:
+        path = record_demos(task, args.demos, args.out, args.demo_noise, args.chunk)
+        episodes = json.loads(path.with_suffix(".json").read_text())["episodes"]
+        print(f"{task}: {len(episodes)} demonstrations of {args.demos} episodes -> {path}")
+
+
+if __name__ == "__main__":
+    main()
