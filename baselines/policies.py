@@ -12,6 +12,8 @@
   ``keyframe`` reads ``<policy_dir>/<task>/keyframe.pt``, a folder path ``<path>/<task>/keyframe.pt``;
 - ``bc`` / ``bc:<path>``: the behaviour-cloned MLP (:mod:`.bc_policy`); plain ``bc`` reads
   ``<policy_dir>/<task>/bc.pt``;
+- ``dp:<path>``: the Diffusion Policy (:mod:`.diffusion_policy`): a ``dp.pt`` file, or a folder
+  holding ``<path>/<task>/dp.pt``;
 - ``<file>.pt`` / ``torchscript:<file>``: a TorchScript module mapping the flat observation tensor
   (B, obs_dim) to the action (B, act_dim);
 - ``<module>:<factory>``: ``factory(env)`` from an importable module, returning an object with
@@ -77,6 +79,9 @@ def policy_file(spec: str, task: str, policy_dir: str | Path = "results/policies
         return path / task / "keyframe.pt" if spec == "keyframe" or path.is_dir() else path
     if spec == "bc" or spec.startswith("bc:"):
         return Path(policy_dir) / task / "bc.pt" if spec == "bc" else Path(spec[3:])
+    if spec.startswith("dp:"):
+        path = Path(spec[3:])
+        return path / task / "dp.pt" if path.is_dir() else path
     if spec.endswith(".pt") or spec.startswith("torchscript:"):
         return Path(spec.removeprefix("torchscript:"))
     return None
@@ -97,6 +102,9 @@ def check_policy_spec(spec: str, task: str, policy_dir: str | Path = "results/po
         if spec.startswith("bc"):
             raise FileNotFoundError(f"no BC checkpoint for {task} at {path}; train one with "
                                     f"`python -m ms_graspcorrect.baselines.bc_policy --task {task} --out {Path(policy_dir)}`")
+        if spec.startswith("dp:"):
+            raise FileNotFoundError(f"no diffusion policy checkpoint for {task} at {path}; train one with "
+                                    f"`python -m ms_graspcorrect.baselines.diffusion_policy --demos <trajectory.h5> --out <folder>`")
         raise FileNotFoundError(f"TorchScript policy not found: {path}")
     if ":" in spec:
         mod_name, _, attr = spec.partition(":")
@@ -107,7 +115,7 @@ def check_policy_spec(spec: str, task: str, policy_dir: str | Path = "results/po
         if not callable(factory):
             raise ValueError(f"policy factory {spec!r} is not callable")
         return
-    raise ValueError(f"unknown policy spec {spec!r}: use {', '.join(SCRIPTED)}, keyframe, keyframe:<path>, bc, bc:<path>, "
+    raise ValueError(f"unknown policy spec {spec!r}: use {', '.join(SCRIPTED)}, keyframe, keyframe:<path>, bc, bc:<path>, dp:<path>, "
                      f"<file>.pt or module:factory")
 
 
@@ -131,6 +139,10 @@ def load_policy(spec: str, env, task: str, policy_dir: str | Path = "results/pol
         from .bc_policy import BCPolicy
 
         return CallablePolicy(BCPolicy.load(path), spec)
+    if spec.startswith("dp:"):
+        from .diffusion_policy import DiffusionPolicy
+
+        return DiffusionPolicy.load(path, env)
     if path is not None:
         try:
             with warnings.catch_warnings():

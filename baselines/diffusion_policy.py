@@ -1,0 +1,312 @@
+"""A state-based Diffusion Policy (Chi et al., 2023) trained on ManiSkill-format demonstrations.
+
+The policy ManiSkill's baselines ship: the last ``obs_horizon`` (2) flat state observations in, a
+chunk of ``pred_horizon`` (16) actions out by denoising, the first ``act_horizon`` (8) executed
+(receding horizon). Built on diffusers: ``DDPMScheduler`` (100 steps, squared-cosine betas, epsilon
+prediction) for training, ``DDIMScheduler`` on the same betas for sampling in a few steps, and
+``EMAModel`` for the weights it samples with; the network is :class:`~.unet1d.ConditionalUnet1D`.
+
+Demonstrations are ManiSkill trajectory files (``.h5`` + ``.json``: ``obs`` and ``actions`` per
+``traj_i``), such as :mod:`.demos` writes or a user's own; the actions are in the file's control
+mode (convert with ``replay_trajectory -c pd_joint_delta_pos``), and the policy refuses an env in
+another. Train with::
+
+    python -m ms_graspcorrect.baselines.diffusion_policy --demos demos/StackBlocks-v2/trajectory.pd_joint_delta_pos.h5 \\
+        --out results/dp/StackBlocks-v2 --steps 30000
+
+``<out>/dp.pt`` is written atomically every ``--save-every`` steps with the optimiser, LR
+schedule, EMA and RNG states, so ``--resume`` goes on exactly; ``<out>/dp_eval.json`` holds the
+held-out action error. Load with ``load_policy("dp:<out>/dp.pt")`` or
+``ms-graspcorrect-evaluate --policies dp:<path>``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from .bc_policy import save_checkpoint
+from .unet1d import ConditionalUnet1D
+
+
+@dataclass(frozen=True)
+class DPConfig:
+    obs_horizon: int = 2
+    pred_horizon: int = 16
+    act_horizon: int = 8
+    down_dims: tuple[int, ...] = (64, 128, 256)
+    diffusion_steps: int = 100
+    sampling_steps: int = 10  # DDIM steps at inference
+    steps: int = 30000
+    batch: int = 256
+    lr: float = 1e-4
+    weight_decay: float = 1e-6
+    warmup: int = 500
+    ema_power: float = 0.75
+    holdout: float = 0.1
+    seed: int = 0
+
+
+def load_demos(path: str | Path) -> dict:
+    """``obs`` and ``actions`` of every trajectory in a ManiSkill ``.h5`` (+ its ``.json``)."""
+    import h5py
+
+    path = Path(path)
+    meta_path = path.with_suffix(".json")
+    if not path.is_file() or not meta_path.is_file():
+        raise FileNotFoundError(f"ManiSkill trajectory not found: {path} and {meta_path} are both needed")
+    meta = json.loads(meta_path.read_text())
+    obs, actions = [], []
+    with h5py.File(path, "r") as f:
+        for ep in meta["episodes"]:
+            g = f[f"traj_{ep['episode_id']}"]
+            if not isinstance(g["obs"], h5py.Dataset):
+                raise ValueError(f"{path}: observations are a dict; this policy reads the flat state (obs_mode='state')")
+            obs.append(np.asarray(g["obs"][:], np.float32))
+            actions.append(np.asarray(g["actions"][:], np.float32))
+    if not obs:
+        raise ValueError(f"{path} holds no trajectories")
+    env = meta["env_info"]
+    return dict(obs=obs, actions=actions, env_id=env["env_id"], control_mode=env["env_kwargs"]["control_mode"])
+
+
+class Windows:
+    """Every training window of a set of trajectories, gathered without Python loops: window
+    ``(i, t)`` is the observation history ending at step ``t`` (padded before the start with the
+    first observation) and the chunk of ``pred_horizon`` actions from ``t - (obs_horizon - 1)`` on
+    (padded with the first and the last action), the alignment of Chi et al.'s code."""
+
+    def __init__(self, obs: list[np.ndarray], actions: list[np.ndarray], cfg: DPConfig):
+        h, p = cfg.obs_horizon, cfg.pred_horizon
+        o_pad = [np.concatenate([np.repeat(o[:1], h - 1, 0), o[:len(a)]]) for o, a in zip(obs, actions)]
+        a_pad = [np.concatenate([np.repeat(a[:1], h - 1, 0), a, np.repeat(a[-1:], p, 0)]) for a in actions]
+        self.obs, self.act = torch.as_tensor(np.concatenate(o_pad)), torch.as_tensor(np.concatenate(a_pad))
+        o_off = np.cumsum([0] + [len(x) for x in o_pad[:-1]])
+        a_off = np.cumsum([0] + [len(x) for x in a_pad[:-1]])
+        self.index = [(int(o_off[i]), int(a_off[i]), t) for i, a in enumerate(actions) for t in range(len(a))]
+        self.o_base = torch.as_tensor([o + t for o, _, t in self.index])
+        self.a_base = torch.as_tensor([a + t for _, a, t in self.index])
+        self.h, self.p = h, p
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, k: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        o = self.obs[self.o_base[k][:, None] + torch.arange(self.h)]
+        a = self.act[self.a_base[k][:, None] + torch.arange(self.p)]
+        return o, a
+
+
+def _schedulers(cfg: DPConfig):
+    from diffusers import DDIMScheduler, DDPMScheduler
+
+    kw = dict(num_train_timesteps=cfg.diffusion_steps, beta_schedule="squaredcos_cap_v2", clip_sample=True,
+              prediction_type="epsilon")
+    return DDPMScheduler(**kw), DDIMScheduler(**kw)
+
+
+class DiffusionPolicy:
+    """``reset(seed)`` after ``env.reset``, then ``act(obs) -> (B, act_dim)``. Keeps the last
+    ``obs_horizon`` observations and a queue of planned actions; when the env has advanced without
+    it (the hook drove the arm), the history and the queue are dropped, so it never acts on frames
+    it did not see in order."""
+
+    def __init__(self, net: ConditionalUnet1D, ck: dict, env=None):
+        self.net, self.ck, self.env = net.eval(), ck, env
+        self.cfg = DPConfig(**{**ck["config"], "down_dims": tuple(ck["config"]["down_dims"])})
+        self.stats = ck["stats"]
+        _, self.sampler = _schedulers(self.cfg)
+        self.generator = torch.Generator().manual_seed(self.cfg.seed)
+        if env is not None and env.unwrapped.control_mode != ck["control_mode"]:
+            raise ValueError(f"this policy acts in {ck['control_mode']!r}; the env's control mode is "
+                             f"{env.unwrapped.control_mode!r} (ms-graspcorrect-evaluate --control-mode {ck['control_mode']})")
+        self.reset()
+
+    @classmethod
+    def load(cls, path: str | Path, env=None) -> DiffusionPolicy:
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"diffusion policy checkpoint not found: {path}")
+        try:
+            ck = torch.load(path, map_location="cpu", weights_only=False)
+            cfg = ck["config"]
+            net = ConditionalUnet1D(ck["act_dim"], cfg["obs_horizon"] * ck["obs_dim"], tuple(cfg["down_dims"]))
+            net.load_state_dict(ck["ema"])
+        except Exception as e:
+            raise ValueError(f"{path} is not a readable diffusion policy checkpoint: {e}") from e
+        return cls(net, ck, env)
+
+    def reset(self, seed: int | None = None) -> None:
+        self.history: collections.deque = collections.deque(maxlen=self.cfg.obs_horizon)
+        self.queue: collections.deque = collections.deque()
+        self._last_step = None
+        if seed is not None:
+            self.generator.manual_seed(int(seed))
+
+    @torch.no_grad()
+    def sample(self, history: torch.Tensor) -> torch.Tensor:
+        """(B, obs_horizon, obs_dim) raw observations -> (B, pred_horizon, act_dim) raw actions."""
+        s, cfg = self.stats, self.cfg
+        cond = ((history - s["obs_mean"]) / s["obs_std"]).flatten(1)
+        x = torch.randn(len(cond), cfg.pred_horizon, self.ck["act_dim"], generator=self.generator)
+        self.sampler.set_timesteps(cfg.sampling_steps)
+        for t in self.sampler.timesteps:
+            eps = self.net(x, t.expand(len(cond)), cond)
+            x = self.sampler.step(eps, t, x, generator=self.generator).prev_sample
+        return (x.clamp(-1, 1) + 1) / 2 * (s["act_max"] - s["act_min"]) + s["act_min"]
+
+    def act(self, obs) -> torch.Tensor:
+        if isinstance(obs, dict):
+            raise ValueError("DiffusionPolicy reads the flat state observation: make the env with obs_mode='state'")
+        obs = torch.as_tensor(obs, dtype=torch.float32).reshape(-1, self.ck["obs_dim"]).cpu()
+        step = int(self.env.unwrapped.elapsed_steps.max()) if self.env is not None else None
+        if step is not None and self._last_step is not None and step != self._last_step + 1:
+            self.history.clear()  # someone else drove the env: start again from what is seen now
+            self.queue.clear()
+        self._last_step = step
+        self.history.extend([obs] * (self.cfg.obs_horizon if not self.history else 1))
+        if not self.queue:
+            chunk = self.sample(torch.stack(list(self.history), 1))
+            start = self.cfg.obs_horizon - 1  # the chunk starts at the history's first step
+            self.queue.extend(chunk[:, start:start + self.cfg.act_horizon].unbind(1))
+        action = self.queue.popleft()
+        return action.to(self.env.unwrapped.device) if self.env is not None else action
+
+
+def _stats(obs: list[np.ndarray], actions: list[np.ndarray]) -> dict:
+    o, a = torch.as_tensor(np.concatenate(obs)), torch.as_tensor(np.concatenate(actions))
+    lo, hi = a.min(0).values, a.max(0).values
+    return dict(obs_mean=o.mean(0), obs_std=o.std(0).clamp(min=1e-3), act_min=lo, act_max=torch.maximum(hi, lo + 1e-3))
+
+
+def _normalise(data: dict, stats: dict) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    om, os_ = stats["obs_mean"].numpy(), stats["obs_std"].numpy()
+    lo, hi = stats["act_min"].numpy(), stats["act_max"].numpy()
+    return ([(o - om) / os_ for o in data["obs"]], [(a - lo) / (hi - lo) * 2 - 1 for a in data["actions"]])
+
+
+def action_error(policy: DiffusionPolicy, obs: list[np.ndarray], actions: list[np.ndarray], stride: int = 4) -> float:
+    """Mean squared error, in the normalised [-1, 1] action units, of the executed part of the
+    chunks the policy samples at every ``stride``-th step of raw trajectories."""
+    cfg, s = policy.cfg, policy.stats
+    win = Windows(obs, actions, cfg)
+    k = torch.arange(0, len(win), stride)
+    o, a = win[k]
+    start = cfg.obs_horizon - 1
+    pred = policy.sample(o)[:, start:start + cfg.act_horizon]
+    scale = (s["act_max"] - s["act_min"]) / 2
+    return float((((pred - a[:, start:start + cfg.act_horizon]) / scale) ** 2).mean())
+
+
+def train(demos: str | Path, out: str | Path, cfg: DPConfig = DPConfig(), resume: bool = False, save_every: int = 1000,
+          until: int | None = None, progress: bool = True) -> dict | None:
+    """Fit on all but a held-out ``cfg.holdout`` of the trajectories; write ``dp.pt`` (every
+    ``save_every`` steps, resumable exactly) and ``dp_eval.json``. Returns the evaluation.
+
+    ``until``: stop after that many steps, as an interruption would (no evaluation; returns
+    ``None``); ``resume=True`` later goes on to ``cfg.steps`` exactly as one run would. Changing
+    ``cfg.steps`` on a resume is allowed, but stretches the cosine LR schedule."""
+    from diffusers.optimization import get_scheduler
+    from diffusers.training_utils import EMAModel
+
+    from ms_graspcorrect.run_identity import file_digest
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    data = load_demos(demos)
+    n = len(data["obs"])
+    order = np.random.default_rng(cfg.seed).permutation(n)
+    n_test = int(round(cfg.holdout * n)) if n >= 4 else 0
+    test, fit = sorted(order[:n_test].tolist()), sorted(order[n_test:].tolist())
+    raw = {k: [data[k][i] for i in fit] for k in ("obs", "actions")}
+    stats = _stats(raw["obs"], raw["actions"])
+    obs_dim, act_dim = data["obs"][0].shape[1], data["actions"][0].shape[1]
+    win = Windows(*_normalise(raw, stats), cfg)
+    torch.manual_seed(cfg.seed)
+    net = ConditionalUnet1D(act_dim, cfg.obs_horizon * obs_dim, cfg.down_dims)
+    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    sched = get_scheduler("cosine", opt, num_warmup_steps=cfg.warmup, num_training_steps=cfg.steps)
+    ema = EMAModel(net.parameters(), use_ema_warmup=True, power=cfg.ema_power)
+    ddpm, _ = _schedulers(cfg)
+    g = torch.Generator().manual_seed(cfg.seed)
+    ck_path, step = out / "dp.pt", 0
+    ident = dict(config={k: v for k, v in asdict(cfg).items() if k != "steps"}, demos=file_digest(Path(demos)))
+    if ck_path.is_file():
+        if not resume:
+            raise FileExistsError(f"{ck_path} exists: pass --resume to go on with it, or another --out")
+        ck = torch.load(ck_path, map_location="cpu", weights_only=False)
+        if ck["identity"] != ident:
+            diff = [k for k in ident["config"] if ck["identity"]["config"].get(k) != ident["config"][k]]
+            raise ValueError(f"{ck_path} was trained with other settings or data ({diff or 'demos'}); use another --out")
+        net.load_state_dict(ck["weights"])
+        opt.load_state_dict(ck["optimizer"])
+        sched.load_state_dict(ck["lr_schedule"])
+        ema.load_state_dict(ck["ema_state"])
+        g.set_state(ck["rng"])
+        step = ck["step"]
+
+    def save(step: int) -> None:
+        shadow = ConditionalUnet1D(act_dim, cfg.obs_horizon * obs_dim, cfg.down_dims)
+        ema.copy_to(shadow.parameters())
+        save_checkpoint(dict(weights=net.state_dict(), ema=shadow.state_dict(), optimizer=opt.state_dict(),
+                             lr_schedule=sched.state_dict(), ema_state=ema.state_dict(), rng=g.get_state(), step=step,
+                             config=asdict(cfg), identity=ident, stats=stats, obs_dim=obs_dim, act_dim=act_dim,
+                             env_id=data["env_id"], control_mode=data["control_mode"], demos=str(demos),
+                             fit=fit, held_out=test), ck_path)
+
+    net.train()
+    last = cfg.steps if until is None else min(until, cfg.steps)
+    bar = tqdm(range(step, last), initial=step, total=cfg.steps, desc=f"DP {data['env_id']}", disable=not progress)
+    for step in bar:
+        o, a = win[torch.randint(len(win), (cfg.batch,), generator=g)]
+        noise = torch.randn(a.shape, generator=g)
+        t = torch.randint(0, cfg.diffusion_steps, (cfg.batch,), generator=g)
+        loss = torch.nn.functional.mse_loss(net(ddpm.add_noise(a, noise, t), t, o.flatten(1)), noise)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        sched.step()
+        ema.step(net.parameters())
+        if (step + 1) % 50 == 0:
+            bar.set_postfix(loss=f"{loss.item():.4f}")
+        if (step + 1) % save_every == 0 or step + 1 == last:
+            save(step + 1)
+    if not ck_path.is_file():  # no step to take (steps reached): still a loadable checkpoint
+        save(step)
+    if last < cfg.steps:
+        return None
+    policy = DiffusionPolicy.load(ck_path)
+    report = dict(env_id=data["env_id"], control_mode=data["control_mode"], trajectories=n, fit=len(fit),
+                  held_out=len(test), steps=cfg.steps,
+                  fit_action_mse=round(action_error(policy, raw["obs"], raw["actions"]), 5))
+    if test:
+        report["held_out_action_mse"] = round(action_error(policy, [data["obs"][i] for i in test],
+                                                           [data["actions"][i] for i in test]), 5)
+    (out / "dp_eval.json").write_text(json.dumps(report, indent=1))
+    return report
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--demos", type=Path, required=True, help="a ManiSkill trajectory .h5 (its .json beside it)")
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--steps", type=int, default=DPConfig.steps)
+    ap.add_argument("--batch", type=int, default=DPConfig.batch)
+    ap.add_argument("--resume", action="store_true", help="go on with <out>/dp.pt")
+    ap.add_argument("--save-every", type=int, default=1000)
+    ap.add_argument("--until", type=int, default=None, help="stop at this step (go on later with --resume)")
+    args = ap.parse_args(argv)
+    report = train(args.demos, args.out, replace(DPConfig(), steps=args.steps, batch=args.batch), args.resume,
+                   args.save_every, args.until)
+    print(json.dumps(report, indent=1) if report else f"stopped at step {args.until}; --resume goes on")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,88 @@
+"""The Diffusion Policy: trains on ManiSkill-format demonstrations, resumes exactly, loads, and
+runs under the hook."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+import torch
+
+from ms_graspcorrect.baselines.demos import record_demos
+from ms_graspcorrect.baselines.diffusion_policy import DiffusionPolicy, DPConfig, load_demos, train
+from ms_graspcorrect.baselines.policies import load_policy
+from ms_graspcorrect.correction import CorrectionConfig, GraspCorrect
+from ms_graspcorrect.envs import make_env
+from ms_graspcorrect.evaluation.correction import run_episode
+
+TASK = "PickCube-v1"
+SMALL = replace(DPConfig(), steps=600, batch=32, down_dims=(32, 64, 128), warmup=20, lr=3e-3, holdout=0.2)
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    out = tmp_path_factory.mktemp("dp")
+    return out, record_demos(TASK, 10, out, chunk=5, progress=False)
+
+
+@pytest.fixture(scope="module")
+def trained(demos):
+    out, path = demos
+    untrained = train(path, out / "untrained", replace(SMALL, steps=0), progress=False)
+    report = train(path, out / "trained", SMALL, progress=False)
+    return out, untrained, report
+
+
+def test_training_on_ten_demonstrations_cuts_the_held_out_action_error(demos, trained):
+    _, path = demos
+    _, untrained, report = trained
+    assert len(load_demos(path)["obs"]) == report["trajectories"] and report["held_out"] == 2
+    # Measured: 0.97 -> 0.09 (about 10x) on the two held-out demonstrations; asked: at least 4x.
+    assert report["held_out_action_mse"] < untrained["held_out_action_mse"] / 4
+    assert report["fit_action_mse"] < untrained["fit_action_mse"] / 4
+
+
+def test_a_checkpoint_round_trips_and_a_corrupt_one_is_named(trained, tmp_path):
+    out, _, _ = trained
+    a, b = DiffusionPolicy.load(out / "trained" / "dp.pt"), DiffusionPolicy.load(out / "trained" / "dp.pt")
+    history = torch.randn(3, SMALL.obs_horizon, a.ck["obs_dim"])
+    a.reset(5)
+    b.reset(5)
+    assert torch.equal(a.sample(history), b.sample(history))
+    bad = tmp_path / "broken_dp.pt"
+    bad.write_bytes((out / "trained" / "dp.pt").read_bytes()[:5000])
+    with pytest.raises(ValueError, match="broken_dp.pt"):
+        DiffusionPolicy.load(bad)
+    with pytest.raises(FileNotFoundError, match="diffusion_policy --demos"):
+        load_policy(f"dp:{tmp_path / 'nowhere.pt'}", None, TASK)
+
+
+def test_training_resumes_exactly(demos, tmp_path):
+    _, path = demos
+    cfg = replace(SMALL, steps=60)
+    train(path, tmp_path / "straight", cfg, save_every=30, progress=False)
+    assert train(path, tmp_path / "halves", cfg, save_every=30, until=30, progress=False) is None
+    with pytest.raises(FileExistsError, match="--resume"):
+        train(path, tmp_path / "halves", cfg, progress=False)
+    with pytest.raises(ValueError, match="lr"):
+        train(path, tmp_path / "halves", replace(cfg, lr=1e-4), resume=True, progress=False)
+    train(path, tmp_path / "halves", cfg, resume=True, save_every=30, progress=False)
+    one, two = (torch.load(tmp_path / d / "dp.pt", weights_only=False) for d in ("straight", "halves"))
+    assert one["step"] == two["step"] == 60
+    for k, v in one["weights"].items():
+        assert torch.equal(v, two["weights"][k]), k
+
+
+def test_the_policy_runs_under_the_hook_and_refuses_another_control_mode(trained, state_env):
+    out, _, _ = trained
+    env = state_env(TASK)
+    policy = load_policy(f"dp:{out / 'trained' / 'dp.pt'}", env, TASK)
+    hook = GraspCorrect(env, CorrectionConfig(route="oracle", compose_goal=False))
+    row = run_episode(env, hook, policy, seed=7, max_steps=80)
+    assert "success" in row and "outcome" in row and len(policy.history) == SMALL.obs_horizon
+    other = make_env(TASK, control_mode="pd_ee_delta_pose")
+    try:
+        with pytest.raises(ValueError, match="--control-mode pd_joint_pos"):
+            load_policy(f"dp:{out / 'trained' / 'dp.pt'}", other, TASK)
+    finally:
+        other.close()
