@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 from pathlib import Path
 
@@ -93,6 +94,7 @@ def record_demos(task: str, n: int, out: Path, noise: float = 0.0, chunk: int = 
     returns the merged ``<out>/<task>/trajectory.h5``. ``noise`` > 0 varies the grasps
     (:meth:`GraspNoise.scaled`, e.g. 0.4: up to 10 mm and 8 deg)."""
     from mani_skill.trajectory.merge_trajectory import merge_trajectories
+    from mani_skill.utils.logging_utils import logger
 
     if n < 1 or chunk < 1:
         raise ValueError(f"need at least one demonstration and a chunk of at least one (got {n}, {chunk})")
@@ -114,7 +116,12 @@ def record_demos(task: str, n: int, out: Path, noise: float = 0.0, chunk: int = 
         raise RuntimeError(f"{task}: none of {n} expert episodes succeeded; no demonstrations")
     merged = folder / f"{TRAJECTORY}.h5"
     tmp = folder / f"{TRAJECTORY}.part.h5"
-    merge_trajectories(str(tmp), parts)  # writes its .json beside the .h5
+    level = logger.level
+    logger.setLevel(max(level, logging.WARNING))  # merge_trajectory logs a line per file at INFO
+    try:
+        merge_trajectories(str(tmp), parts)  # writes its .json beside the .h5
+    finally:
+        logger.setLevel(level)
     os.replace(tmp, merged)
     os.replace(tmp.with_suffix(".json"), merged.with_suffix(".json"))
     return merged

@@ -12,7 +12,7 @@ mode (convert with ``replay_trajectory -c pd_joint_delta_pos``), and the policy 
 another. Train with::
 
     python -m ms_graspcorrect.baselines.diffusion_policy --demos demos/StackBlocks-v2/trajectory.pd_joint_delta_pos.h5 \\
-        --out results/dp/StackBlocks-v2 --steps 30000
+        --out results/dp/StackBlocks-v2
 
 ``<out>/dp.pt`` is written atomically every ``--save-every`` steps with the optimiser, LR
 schedule, EMA and RNG states, so ``--resume`` goes on exactly; ``<out>/dp_eval.json`` holds the
@@ -44,9 +44,11 @@ class DPConfig:
     down_dims: tuple[int, ...] = (64, 128, 256)
     diffusion_steps: int = 100
     sampling_steps: int = 10  # DDIM steps at inference
-    steps: int = 30000
-    batch: int = 256
-    lr: float = 1e-4
+    # CPU-sized: about 27 min at 0.2 s a step on this machine's 2 cores (ManiSkill's baseline
+    # trains for far longer at batch 256 and lr 1e-4; batch 256 costs 0.55 s a step here)
+    steps: int = 8000
+    batch: int = 64
+    lr: float = 1e-3
     weight_decay: float = 1e-6
     warmup: int = 500
     ema_power: float = 0.75
