@@ -167,7 +167,11 @@ class DiffusionPolicy:
     def act(self, obs) -> torch.Tensor:
         if isinstance(obs, dict):
             raise ValueError("DiffusionPolicy reads the flat state observation: make the env with obs_mode='state'")
-        obs = torch.as_tensor(obs, dtype=torch.float32).reshape(-1, self.ck["obs_dim"]).cpu()
+        obs = torch.as_tensor(obs, dtype=torch.float32).cpu()
+        if obs.shape[-1] != self.ck["obs_dim"]:
+            raise ValueError(f"observation has {obs.shape[-1]} features; this policy was trained on "
+                             f"{self.ck['obs_dim']} ({self.ck['env_id']}; another task or obs mode?)")
+        obs = obs.reshape(-1, self.ck["obs_dim"])
         step = int(self.env.unwrapped.elapsed_steps.max()) if self.env is not None else None
         if step is not None and self._last_step is not None and step != self._last_step + 1:
             self.history.clear()  # someone else drove the env: start again from what is seen now

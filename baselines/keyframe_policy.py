@@ -45,7 +45,6 @@ from .bc_policy import BCNet, fit_regression, matrix_to_rotation_6d, rotation_6d
 from .demos import DEMO_SEED, demo_arguments
 
 
-
 @dataclass(frozen=True)
 class KeyframeConfig:
     hidden: int = 512

@@ -53,6 +53,8 @@ def test_a_checkpoint_round_trips_and_a_corrupt_one_is_named(trained, tmp_path):
     bad.write_bytes((out / "trained" / "dp.pt").read_bytes()[:5000])
     with pytest.raises(ValueError, match="broken_dp.pt"):
         DiffusionPolicy.load(bad)
+    with pytest.raises(ValueError, match="features"):
+        a.act(torch.zeros(1, a.ck["obs_dim"] + 2))
     with pytest.raises(FileNotFoundError, match="diffusion_policy --demos"):
         load_policy(f"dp:{tmp_path / 'nowhere.pt'}", None, TASK)
 
