@@ -76,15 +76,8 @@ class BCPolicy:
 
     @classmethod
     def load(cls, path: str | Path, device: str = "cpu") -> BCPolicy:
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"BC checkpoint not found: {path}")
-        try:
-            ck = torch.load(path, map_location=device, weights_only=False)
-            net = BCNet(ck["obs_dim"], ck["act_dim"], ck["config"]["hidden"], ck["config"]["layers"])
-            net.load_state_dict(ck["weights"])
-        except Exception as e:
-            raise ValueError(f"{path} is not a readable BC checkpoint: {e}") from e
+        ck, net = load_checkpoint(path, "BC", lambda ck: BCNet(ck["obs_dim"], ck["act_dim"], ck["config"]["hidden"],
+                                                               ck["config"]["layers"]), device=device)
         return cls(net, ck["stats"], BCConfig(**ck["config"]), ck["task"])
 
     def reset(self, seed: int | None = None) -> None:
@@ -173,6 +166,23 @@ def save_npz(path: Path, data: dict[str, np.ndarray]) -> None:
     tmp = path.with_suffix(".tmp.npz")
     np.savez(tmp, **data)
     os.replace(tmp, path)
+
+
+def load_checkpoint(path: str | Path, what: str, build, weights: str = "weights",
+                    device: str = "cpu") -> tuple[dict, torch.nn.Module]:
+    """A checkpoint dict and the network ``build(ck)`` makes with ``ck[weights]`` loaded into it.
+    A missing file raises ``FileNotFoundError``, an unreadable one ``ValueError``, each naming the
+    file and ``what`` it should be ("BC", "keyframe policy", ...)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{what} checkpoint not found: {path}")
+    try:
+        ck = torch.load(path, map_location=device, weights_only=False)
+        net = build(ck)
+        net.load_state_dict(ck[weights])
+    except Exception as e:
+        raise ValueError(f"{path} is not a readable {what} checkpoint: {e}") from e
+    return ck, net
 
 
 def save_checkpoint(ck: dict, path: Path) -> None:

@@ -39,21 +39,6 @@ def _settings(task: str, noise: float, chunk: int) -> dict:
                 obs_mode="state", expert="ScriptedExpert(aware=True, noise_seed=1)")
 
 
-def _check_settings(folder: Path, settings: dict) -> None:
-    path = folder / "demos.json"
-    if path.is_file():
-        old = json.loads(path.read_text())
-        diff = [f"{k}: was {old.get(k)!r}, now {v!r}" for k, v in settings.items() if old.get(k) != v]
-        if diff:
-            raise ValueError(f"{folder} holds demonstrations made with other settings ({'; '.join(diff)}); "
-                             f"use another --out")
-    else:
-        folder.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(settings, indent=1))
-        os.replace(tmp, path)
-
-
 def _record_chunk(task: str, noise: float, first: int, count: int, folder: Path) -> int:
     """Episodes of seeds ``DEMO_SEED + first ...`` into ``folder/chunk_<first>.h5/.json``; returns
     how many were kept. Its own env: closing the recorder closes the env it wraps."""
@@ -74,12 +59,8 @@ def _record_chunk(task: str, noise: float, first: int, count: int, folder: Path)
                              source_type="motionplanning", source_desc=source_desc)
     kept = 0
     for seed in range(DEMO_SEED + first, DEMO_SEED + first + count):
-        recorder.reset(seed=seed)
-        expert.reset(seed)
-        info = {}
-        while not expert.finished:
-            _, _, _, _, info = recorder.step(expert.act())
-        ok = bool(info["success"][0]) and not expert.ik_failed_any.any()
+        result = expert.run_episode(seed, env=recorder)
+        ok = bool(result.success[0]) and not result.ik_failed.any()
         recorder.flush_trajectory(save=ok)
         kept += ok
     recorder.close()
@@ -98,8 +79,10 @@ def record_demos(task: str, n: int, out: Path, noise: float = 0.0, chunk: int = 
 
     if n < 1 or chunk < 1:
         raise ValueError(f"need at least one demonstration and a chunk of at least one (got {n}, {chunk})")
+    from ms_graspcorrect.run_identity import write_or_check
+
     folder = Path(out) / task
-    _check_settings(folder, _settings(task, noise, chunk))
+    write_or_check(folder, _settings(task, noise, chunk), name="demos.json")  # other settings: RunMismatch
     chunks = folder / "chunks"
     chunks.mkdir(exist_ok=True)
     starts = list(range(0, n, chunk))

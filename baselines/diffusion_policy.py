@@ -32,7 +32,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from .bc_policy import save_checkpoint
+from .bc_policy import load_checkpoint, save_checkpoint
 from .unet1d import ConditionalUnet1D
 
 
@@ -133,16 +133,8 @@ class DiffusionPolicy:
 
     @classmethod
     def load(cls, path: str | Path, env=None) -> DiffusionPolicy:
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"diffusion policy checkpoint not found: {path}")
-        try:
-            ck = torch.load(path, map_location="cpu", weights_only=False)
-            cfg = ck["config"]
-            net = ConditionalUnet1D(ck["act_dim"], cfg["obs_horizon"] * ck["obs_dim"], tuple(cfg["down_dims"]))
-            net.load_state_dict(ck["ema"])
-        except Exception as e:
-            raise ValueError(f"{path} is not a readable diffusion policy checkpoint: {e}") from e
+        ck, net = load_checkpoint(path, "diffusion policy", lambda ck: ConditionalUnet1D(
+            ck["act_dim"], ck["config"]["obs_horizon"] * ck["obs_dim"], tuple(ck["config"]["down_dims"])), weights="ema")
         return cls(net, ck, env)
 
     def reset(self, seed: int | None = None) -> None:
@@ -222,7 +214,7 @@ def train(demos: str | Path, out: str | Path, cfg: DPConfig = DPConfig(), resume
     from diffusers.optimization import get_scheduler
     from diffusers.training_utils import EMAModel
 
-    from ms_graspcorrect.run_identity import file_digest
+    from ms_graspcorrect.run_identity import describe, differences, file_digest
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -248,9 +240,9 @@ def train(demos: str | Path, out: str | Path, cfg: DPConfig = DPConfig(), resume
         if not resume:
             raise FileExistsError(f"{ck_path} exists: pass --resume to go on with it, or another --out")
         ck = torch.load(ck_path, map_location="cpu", weights_only=False)
-        if ck["identity"] != ident:
-            diff = [k for k in ident["config"] if ck["identity"]["config"].get(k) != ident["config"][k]]
-            raise ValueError(f"{ck_path} was trained with other settings or data ({diff or 'demos'}); use another --out")
+        fields = differences(ck["identity"], ident)
+        if fields:
+            raise ValueError(f"{ck_path} was trained with other settings or data ({describe(fields)}); use another --out")
         net.load_state_dict(ck["weights"])
         opt.load_state_dict(ck["optimizer"])
         sched.load_state_dict(ck["lr_schedule"])

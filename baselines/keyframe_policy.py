@@ -41,7 +41,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from .bc_policy import BCNet, fit_regression, matrix_to_rotation_6d, rotation_6d_to_matrix, save_checkpoint, save_npz
+from .bc_policy import (BCNet, fit_regression, load_checkpoint, matrix_to_rotation_6d, rotation_6d_to_matrix, save_checkpoint,
+                        save_npz)
 from .demos import DEMO_SEED, demo_arguments
 
 
@@ -168,16 +169,8 @@ class KeyframePolicy:
 
     @classmethod
     def load(cls, path: str | Path, env=None) -> KeyframePolicy:
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"keyframe policy checkpoint not found: {path}")
-        try:
-            ck = torch.load(path, map_location="cpu", weights_only=False)
-            cfg = ck["config"]
-            net = BCNet(ck["in_dim"], 10, cfg["hidden"], cfg["layers"])
-            net.load_state_dict(ck["weights"])
-        except Exception as e:
-            raise ValueError(f"{path} is not a readable keyframe policy checkpoint: {e}") from e
+        ck, net = load_checkpoint(path, "keyframe policy",
+                                  lambda ck: BCNet(ck["in_dim"], 10, ck["config"]["hidden"], ck["config"]["layers"]))
         return cls(net, ck, env)
 
     @property
