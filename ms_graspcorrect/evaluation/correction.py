@@ -97,7 +97,8 @@ def hook_for(env, condition: str, checkpoint: str | None = None, log_dir: str | 
 def run_episode(env, hook: GraspCorrect | None, policy, seed: int, max_steps: int = MAX_STEPS,
                 frames: list | None = None, fresh_scene: bool = False, options: dict | None = None) -> dict:
     """One episode: ``max_steps`` steps, or fewer if the policy says it is ``done``. Returns its row
-    (success at the last step, and the correction if any). ``fresh_scene``: rebuild the scene at
+    (success at the last step, whether and when it was successful at some step, and the correction
+    if any). ``fresh_scene``: rebuild the scene at
     the reset (ManiSkill's ``reconfigure``), so that no PhysX state carries over from the episodes
     before it; ``options``: more reset options (e.g. ``variation``)."""
     e = hook if hook is not None else env
@@ -106,19 +107,23 @@ def run_episode(env, hook: GraspCorrect | None, policy, seed: int, max_steps: in
     policy.reset(seed)
     records, info, a = [], {}, None
     blocking = hook is not None and hook.config.blocking
-    steps = 0
+    steps, first_success = 0, None
     while steps < max_steps:
         if hook is None or blocking or not hook.correcting.any():
             a = policy.act(obs)  # while the hook corrects, its env ignores the action: resend the last
         obs, _, _, _, info = e.step(a)
         steps += int(info.get("graspcorrect_substeps", 1))
         records += info.get("graspcorrect", [])
+        if first_success is None and bool(info["success"][0]):
+            first_success = steps
         if frames is not None:
             img = env.render()
             frames.append(img[0].cpu().numpy() if torch.is_tensor(img) else img)
         if getattr(policy, "done", False):
             break
-    row = dict(seed=seed, success=bool(info["success"][0]))
+    # ManiSkill's evaluations report both: success at the end, and at some step (``success_once``).
+    row = dict(seed=seed, success=bool(info["success"][0]), success_once=first_success is not None,
+               first_success_step=first_success)
     final = [r for r in records if r["outcome"] != "pending"]
     if final:
         r = final[-1]
@@ -201,17 +206,30 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
 
 
 def summarize(rows: list[dict]) -> dict:
-    """Success rate per (task, policy, condition): per seed set, mean and std over seed sets."""
-    per = defaultdict(lambda: defaultdict(list))
+    """Success rate per (task, policy, condition): per seed set, mean and std over seed sets; and
+    ``once_mean``, the rate of episodes successful at some step, where every row records it."""
+    per, once = defaultdict(lambda: defaultdict(list)), defaultdict(list)
     for r in rows:
         per[(r["task"], r["policy"], r["condition"])][r["seed_set"]].append(r["success"])
+        once[(r["task"], r["policy"], r["condition"])].append(r.get("success_once"))
     out = {}
     for key, sets in per.items():
         rates = [100 * float(np.mean(v)) for _, v in sorted(sets.items())]
         out["|".join(key)] = dict(task=key[0], policy=key[1], condition=key[2], rates=rates,
                                   mean=float(np.mean(rates)), std=float(np.std(rates)),
                                   episodes=int(sum(len(v) for v in sets.values())))
+        if None not in once[key]:
+            out["|".join(key)]["once_mean"] = 100 * float(np.mean(once[key]))
     return out
+
+
+def once_table(summary: dict) -> str:
+    """Success at the end against success at some step, where the rows record both."""
+    keys = sorted((k for k, v in summary.items() if "once_mean" in v), key=lambda k: (_task_order(k.split("|")[0]), k))
+    lines = ["| task | policy | condition | success at the end | success at some step |", "|---|---|---|---|---|"]
+    lines += [f"| {summary[k]['task']} | {summary[k]['policy']} | {summary[k]['condition']} | {summary[k]['mean']:.1f} | "
+              f"{summary[k]['once_mean']:.1f} |" for k in keys]
+    return "\n".join(lines) if keys else ""
 
 
 def transitions(rows: list[dict]) -> dict:
@@ -311,6 +329,8 @@ def write_summary(rows: list[dict], out: Path, conditions=CONDITIONS) -> str:
     trans = transitions(rows)
     (out / "transitions.json").write_text(json.dumps(trans, indent=1))
     table = table_1(summary, conds) + "\n\nPer episode, against the same episode without the hook:\n\n" + transitions_table(trans)
+    if once_table(summary):
+        table += "\n\nSuccess at the end (the rows above) and at some step (ManiSkill's `success_once`):\n\n" + once_table(summary)
     counts = grasp_counts(rows)
     if counts:
         (out / "grasps.json").write_text(json.dumps(counts, indent=1))

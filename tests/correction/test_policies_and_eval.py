@@ -70,6 +70,9 @@ def test_evaluation_writes_resumes_and_tabulates(tmp_path):
     assert {(r["condition"], r["seed"]) for r in rows} == {("without", 0), ("oracle", 0)}
     oracle = next(r for r in rows if r["condition"] == "oracle")
     assert oracle["outcome"] == "corrected" and oracle["shift_mm"] > 0
+    for r in rows:  # success at the end implies success at some step, and that step is recorded
+        assert r["success_once"] >= r["success"] and (r["first_success_step"] is not None) == r["success_once"]
+        assert r["first_success_step"] is None or 0 < r["first_success_step"] <= correction_eval.episode_steps("PickCube-v1")
     again = correction_eval.evaluate(["PickCube-v1"], ["expert"], ["without", "oracle"], out, seed_sets=1, episodes=1,
                                      progress=False)
     assert len(again) == 2  # resumed: nothing rerun, nothing duplicated
@@ -99,6 +102,14 @@ def test_summary_is_mean_and_std_over_seed_sets():
     table = correction_eval.table_1(summary)
     # gap closed = (83.3 - 50) / (100 - 50)
     assert "0.67" in table.splitlines()[-1]
+    assert "once_mean" not in summary["T|p|without"] and correction_eval.once_table(summary) == ""
+    # Rows that record success at some step: one of the without episodes lost its success by the end.
+    for r in rows:
+        r["success_once"] = bool(r["success"]) or (r["condition"] == "without" and r["seed_set"] == 1 and r["episode"] == 0)
+    summary = correction_eval.summarize(rows)
+    assert summary["T|p|without"]["once_mean"] == pytest.approx(100 * 4 / 6)
+    assert summary["T|p|with"]["once_mean"] == pytest.approx(summary["T|p|with"]["mean"])
+    assert "| T | p | without | 50.0 | 66.7 |" in correction_eval.once_table(summary)
 
 
 def test_ee_labels_are_the_forward_kinematics_of_the_joint_targets():
