@@ -6,8 +6,10 @@ expert's demonstrations, and grasps wherever its imitation puts the hand. Train 
 
     python -m ms_graspcorrect.baselines.bc_policy --task StackBlocks-v1 --demos 60 --out results/policies
 
-Demonstrations are written to ``<out>/<task>/demos.npz`` (resumable: existing demos are kept) and
-the checkpoint to ``<out>/<task>/bc.pt`` (weights, normalisers, config; written atomically).
+The demonstrations are ManiSkill trajectories (:mod:`.demos`: ``<out>/<task>/trajectory.h5`` +
+``.json``, resumable), so ``--trajectory <file>.h5`` trains on anyone's ``pd_joint_pos`` state
+demonstrations instead; the checkpoint goes to ``<out>/<task>/bc.pt`` (weights, normalisers,
+config; written atomically).
 """
 
 from __future__ import annotations
@@ -120,43 +122,18 @@ def rotation_6d_to_matrix(six: torch.Tensor) -> torch.Tensor:
     return torch.stack([x, y, torch.cross(x, y, dim=-1)], -1)
 
 
-def collect_demos(task: str, n: int, path: Path, progress: bool = True) -> dict[str, np.ndarray]:
-    """``n`` clean expert episodes (seeds 100000 + i): observations, actions, episode ids.
-
-    Seeds start at 100000 so that no demonstration scene is an evaluation scene.
-    """
-    from ms_graspcorrect.baselines import ScriptedExpert
-    from ms_graspcorrect.envs import check_single_grasp, make_env
+def demonstrations(data: dict, task: str) -> dict[str, np.ndarray]:
+    """The rows BC regresses on, from :func:`~.demos.load_demos`'s trajectories: ``obs`` (N, obs_dim),
+    ``act`` (N, 8) and ``episode`` (N,). The trajectories must be ``task``'s, in ``pd_joint_pos``."""
+    from ms_graspcorrect.envs import check_single_grasp
 
     check_single_grasp(task)
-
-    data = dict(np.load(path)) if path.is_file() else dict(obs=np.zeros((0, 0), np.float32), act=np.zeros((0, 8), np.float32),
-                                                             episode=np.zeros(0, np.int64))
-    have = len(np.unique(data["episode"]))
-    if have >= n:
-        return data
-    env = make_env(task)
-    expert = ScriptedExpert(env)
-    obs_l, act_l, ep_l = [data["obs"]] if have else [], [data["act"]] if have else [], [data["episode"]] if have else []
-    for i in tqdm(range(have, n), desc=f"demos {task}", disable=not progress):
-        obs, _ = env.reset(seed=100000 + i)
-        expert.reset(100000 + i)
-        o, a = [], []
-        info = {}
-        for _ in range(expert.horizon):
-            act = expert.act()
-            o.append(obs[0].cpu().numpy())
-            a.append(act[0].cpu().numpy())
-            obs, _, _, _, info = env.step(act)
-        if not bool(info["success"][0]):
-            continue  # only successful demonstrations
-        obs_l.append(np.stack(o).astype(np.float32))
-        act_l.append(np.stack(a).astype(np.float32))
-        ep_l.append(np.full(len(o), i))
-    env.close()
-    data = dict(obs=np.concatenate(obs_l), act=np.concatenate(act_l), episode=np.concatenate(ep_l))
-    save_npz(path, data)
-    return data
+    if data["env_id"] != task or data["control_mode"] != "pd_joint_pos":
+        raise ValueError(f"BC learns {task} in pd_joint_pos; these trajectories are {data['env_id']} in "
+                         f"{data['control_mode']} (convert them with replay_trajectory -c pd_joint_pos)")
+    obs = [o[:len(a)] for o, a in zip(data["obs"], data["actions"])]
+    return dict(obs=np.concatenate(obs), act=np.concatenate(data["actions"]),
+                episode=np.concatenate([np.full(len(a), i) for i, a in enumerate(data["actions"])]))
 
 
 def save_npz(path: Path, data: dict[str, np.ndarray]) -> None:
@@ -233,14 +210,18 @@ def fit_regression(net: nn.Module, x: torch.Tensor, y: torch.Tensor, steps: int,
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--task", nargs="+", required=True)
-    ap.add_argument("--demos", type=int, default=60)
+    ap.add_argument("--demos", type=int, default=60, help="clean expert episodes to record (failed ones are dropped)")
+    ap.add_argument("--trajectory", type=Path, default=None,
+                    help="train on this ManiSkill trajectory (.h5 + .json, pd_joint_pos, state) instead of recording")
     ap.add_argument("--steps", type=int, default=BCConfig.steps)
     ap.add_argument("--space", choices=("joint", "ee"), default="joint")
     ap.add_argument("--out", type=Path, default=Path("results/policies"))
     args = ap.parse_args(argv)
+    from .demos import load_demos, record_demos
+
     for task in args.task:
-        data = collect_demos(task, args.demos, args.out / task / "demos.npz")
-        train(task, data, args.out / task, BCConfig(steps=args.steps, space=args.space))
+        path = args.trajectory or record_demos(task, args.demos, args.out)
+        train(task, demonstrations(load_demos(path), task), args.out / task, BCConfig(steps=args.steps, space=args.space))
 
 
 if __name__ == "__main__":

@@ -27,6 +27,7 @@ import logging
 import os
 from pathlib import Path
 
+import numpy as np
 from tqdm import tqdm
 
 #: demonstration seeds start here, so that no demonstration scene is an evaluation scene
@@ -108,6 +109,30 @@ def record_demos(task: str, n: int, out: Path, noise: float = 0.0, chunk: int = 
     os.replace(tmp, merged)
     os.replace(tmp.with_suffix(".json"), merged.with_suffix(".json"))
     return merged
+
+
+def load_demos(path: str | Path) -> dict:
+    """``obs`` and ``actions`` of every trajectory in a ManiSkill ``.h5`` (+ its ``.json``), as
+    :func:`record_demos` or ManiSkill's own tools write them, and the file's env id and control mode."""
+    import h5py
+
+    path = Path(path)
+    meta_path = path.with_suffix(".json")
+    if not path.is_file() or not meta_path.is_file():
+        raise FileNotFoundError(f"ManiSkill trajectory not found: {path} and {meta_path} are both needed")
+    meta = json.loads(meta_path.read_text())
+    obs, actions = [], []
+    with h5py.File(path, "r") as f:
+        for ep in meta["episodes"]:
+            g = f[f"traj_{ep['episode_id']}"]
+            if not isinstance(g["obs"], h5py.Dataset):
+                raise ValueError(f"{path}: observations are a dict; this policy reads the flat state (obs_mode='state')")
+            obs.append(np.asarray(g["obs"][:], np.float32))
+            actions.append(np.asarray(g["actions"][:], np.float32))
+    if not obs:
+        raise ValueError(f"{path} holds no trajectories")
+    env = meta["env_info"]
+    return dict(obs=obs, actions=actions, env_id=env["env_id"], control_mode=env["env_kwargs"]["control_mode"])
 
 
 def demo_arguments(description: str, demos: int) -> argparse.ArgumentParser:

@@ -33,6 +33,7 @@ import torch
 from tqdm import tqdm
 
 from .bc_policy import load_checkpoint, save_checkpoint
+from .demos import load_demos
 from .unet1d import ConditionalUnet1D
 
 
@@ -54,29 +55,6 @@ class DPConfig:
     ema_power: float = 0.75
     holdout: float = 0.1
     seed: int = 0
-
-
-def load_demos(path: str | Path) -> dict:
-    """``obs`` and ``actions`` of every trajectory in a ManiSkill ``.h5`` (+ its ``.json``)."""
-    import h5py
-
-    path = Path(path)
-    meta_path = path.with_suffix(".json")
-    if not path.is_file() or not meta_path.is_file():
-        raise FileNotFoundError(f"ManiSkill trajectory not found: {path} and {meta_path} are both needed")
-    meta = json.loads(meta_path.read_text())
-    obs, actions = [], []
-    with h5py.File(path, "r") as f:
-        for ep in meta["episodes"]:
-            g = f[f"traj_{ep['episode_id']}"]
-            if not isinstance(g["obs"], h5py.Dataset):
-                raise ValueError(f"{path}: observations are a dict; this policy reads the flat state (obs_mode='state')")
-            obs.append(np.asarray(g["obs"][:], np.float32))
-            actions.append(np.asarray(g["actions"][:], np.float32))
-    if not obs:
-        raise ValueError(f"{path} holds no trajectories")
-    env = meta["env_info"]
-    return dict(obs=obs, actions=actions, env_id=env["env_id"], control_mode=env["env_kwargs"]["control_mode"])
 
 
 class Windows:

@@ -8,8 +8,8 @@ from dataclasses import replace
 import pytest
 import torch
 
-from ms_graspcorrect.baselines.demos import record_demos
-from ms_graspcorrect.baselines.diffusion_policy import DiffusionPolicy, DPConfig, load_demos, train
+from ms_graspcorrect.baselines.demos import load_demos, record_demos
+from ms_graspcorrect.baselines.diffusion_policy import DiffusionPolicy, DPConfig, train
 from ms_graspcorrect.baselines.policies import load_policy
 from ms_graspcorrect.correction import CorrectionConfig, GraspCorrect
 from ms_graspcorrect.envs import make_env

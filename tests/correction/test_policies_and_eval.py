@@ -9,7 +9,8 @@ import pytest
 import torch
 
 from ms_graspcorrect.evaluation import correction as correction_eval
-from ms_graspcorrect.baselines.bc_policy import BCConfig, BCPolicy, collect_demos, train
+from ms_graspcorrect.baselines.bc_policy import BCConfig, BCPolicy, demonstrations, train
+from ms_graspcorrect.baselines.demos import load_demos, record_demos
 from ms_graspcorrect.baselines.policies import load_policy
 from ms_graspcorrect.run_identity import RunMismatch
 
@@ -43,10 +44,12 @@ def test_policy_specs(state_env, tmp_path):
 
 
 def test_bc_trains_saves_and_loads_exactly(tmp_path, state_env):
-    data = collect_demos("StackBlocks-v1", 2, tmp_path / "demos.npz", progress=False)
+    # BC trains on ManiSkill trajectories: the clean expert's, recorded by RecordEpisode.
+    path = record_demos("StackBlocks-v1", 2, tmp_path, chunk=1, progress=False)
+    data = demonstrations(load_demos(path), "StackBlocks-v1")
     assert len(np.unique(data["episode"])) == 2 and data["obs"].shape[0] == data["act"].shape[0] > 100
-    again = collect_demos("StackBlocks-v1", 2, tmp_path / "demos.npz", progress=False)  # resumes: nothing new
-    assert np.array_equal(again["obs"], data["obs"])
+    with pytest.raises(ValueError, match="pd_joint_pos"):
+        demonstrations(dict(load_demos(path), control_mode="pd_joint_delta_pos"), "StackBlocks-v1")
     policy = train("StackBlocks-v1", data, tmp_path, BCConfig(steps=300, batch=64), progress=False)
     loaded = BCPolicy.load(tmp_path / "bc.pt")
     obs = torch.as_tensor(data["obs"][:5])
