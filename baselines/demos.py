@@ -63,6 +63,10 @@ def _record_chunk(task: str, noise: float, first: int, count: int, folder: Path)
         result = expert.run_episode(seed, env=recorder)
         ok = bool(result.success[0]) and not result.ik_failed.any()
         recorder.flush_trajectory(save=ok)
+        if ok:  # the plan's segments, for a keyframe policy (ManiSkill keeps extra episode keys)
+            recorder._json_data["episodes"][-1].update(
+                segment_ends=expert.episode_segment_ends, grasps=expert.num_grasps,
+                segment_steps=[-1 if n is None else int(n) for _, n, _ in expert.segments])
         kept += ok
     recorder.close()
     # The .json last: a chunk whose .json is in place is whole.

@@ -26,9 +26,12 @@ current observation. Train with::
 
     python -m ms_graspcorrect.baselines.keyframe_policy --task StackBlocks-v1 --demos 150 --out results/policies
 
-Demonstrations go to ``<out>/<task>/keyframes.npz`` (resumable: saved every 10 episodes, existing
-ones kept), the checkpoint to ``<out>/<task>/keyframe.pt`` (written atomically), and the held-out
-keyframe errors to ``<out>/<task>/keyframe_eval.json``.
+The demonstrations are ManiSkill trajectories (:mod:`.demos`: ``<out>/<task>/trajectory.h5`` +
+``.json``, resumable by chunks), which store the expert's segment ends with each episode;
+``--trajectory <file>.h5`` trains on anyone's ``pd_joint_pos`` state demonstrations, cut where
+their gripper changes and their motion stops or dips (:func:`segment_ends`). The checkpoint goes
+to ``<out>/<task>/keyframe.pt`` (written atomically), the held-out keyframe errors to
+``<out>/<task>/keyframe_eval.json``.
 """
 
 from __future__ import annotations
@@ -39,11 +42,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
-from .bc_policy import (BCNet, fit_regression, load_checkpoint, matrix_to_rotation_6d, rotation_6d_to_matrix, save_checkpoint,
-                        save_npz)
-from .demos import DEMO_SEED, demo_arguments
+from .bc_policy import BCNet, fit_regression, load_checkpoint, matrix_to_rotation_6d, rotation_6d_to_matrix, save_checkpoint
+from .demos import DEMO_SEED, demo_arguments, record_demos
 
 
 @dataclass(frozen=True)
@@ -61,82 +62,86 @@ class KeyframeConfig:
     seed: int = 0
 
 
-def _base_frame_labels(expert) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The expert's segments as (K, 9) base-frame TCP position + 6D rotation, (K,) gripper
-    commands and (K,) fixed step counts (-1 where the planner sizes the segment by distance)."""
-    u = expert.env
-    base_inv = u.agent.robot.pose.inv()
-    poses, grips, steps = [], [], []
-    for pose, n, grip in expert.segments:
-        local = (base_inv * pose).to_transformation_matrix()[0].cpu()
-        poses.append(torch.cat([local[:3, 3], matrix_to_rotation_6d(local[:3, :3])]).numpy())
-        grips.append(float(grip))
-        steps.append(-1 if n is None else int(n))
-    return np.stack(poses).astype(np.float32), np.array(grips, np.float32), np.array(steps, np.int64)
+def segment_ends(actions: np.ndarray, still: float = 1e-4, dip: float = 0.4) -> list[int]:
+    """Where a demonstration's segments end, from its ``pd_joint_pos`` actions alone (for
+    trajectories that do not store them), as keyframe policies cut RLBench demonstrations (3D
+    Diffuser Actor, PerAct): the gripper command changes, the arm's commanded motion stops or
+    starts (no joint target moves by ``still`` rad), or its speed dips below ``dip`` of its
+    neighbourhood's peak between two moves (a planner's segments ease out and in); and the last
+    step. On this package's expert's demonstrations (15 StackCube-v1, 15 PickCube-v1, 8
+    StackBlocks-v2) it finds every segment end, the dips within one step, for ``dip`` from 0.3 to
+    0.5; at 0.2 it misses the end of short moves (a third of StackCube-v1's)."""
+    a = np.asarray(actions, np.float64)
+    dq = np.r_[np.inf, np.abs(np.diff(a[:, :7], axis=0)).max(1)]  # dq[t]: how far action t moved
+    moving = dq >= still
+    ends = set((np.nonzero(np.diff(a[:, 7]) != 0)[0] + 1).tolist())
+    ends |= set((np.nonzero(np.diff(moving.astype(int)) != 0)[0] + 1).tolist())
+    v = np.r_[np.inf, dq[1:-1] + dq[2:], np.inf]  # v[t]: the speed through action t
+    for t in range(2, len(a) - 1):
+        if moving[t] and moving[t + 1] and v[t] <= v[t - 1] and v[t] < v[t + 1] \
+                and v[t] < dip * v[max(1, t - 10):t + 10].max():
+            ends.add(t + 1)
+    ends.add(len(a))
+    out: list[int] = []
+    for e in sorted(ends):
+        if not out or e - out[-1] > 2:  # one boundary seen twice (a stop next to a dip)
+            out.append(int(e))
+    return out
 
 
-def collect_keyframes(task: str, n: int, path: Path, noise: float = 0.0, progress: bool = True) -> dict[str, np.ndarray]:
-    """``n`` expert episodes (seeds ``DEMO_SEED + i``); the successful ones become
-    demonstrations: obs (D, G * K, obs_dim) at each segment start, pose (D, G * K, 9), grip
-    (D, G * K), grasps (D,) made, steps (K,) per grasp's segment, seed (D,), with ``G`` the task's
-    most grasps and keyframes past a demonstration's last grasp zero-filled. Tried seeds are
-    remembered in ``tried`` so a rerun goes on.
+def trajectory_keyframes(path: str | Path) -> dict[str, np.ndarray]:
+    """A keyframe policy's demonstrations from a ManiSkill trajectory (``pd_joint_pos``, flat state
+    obs; :func:`~.demos.record_demos` writes them): per trajectory, obs (G * K, obs_dim) at each
+    segment's start, pose (G * K, 9) the segment's TCP target in the robot base frame (forward
+    kinematics of its last joint target: position and 6D rotation), grip (G * K) its gripper
+    command; grasps made, steps (K,) per grasp's segment (-1: sized by distance), seed. ``G`` is
+    the most grasps of any trajectory; keyframes past a trajectory's last grasp are zero-filled.
 
-    ``noise`` > 0 varies the demonstrated grasps (:meth:`GraspNoise.scaled` of the default noise,
-    e.g. 0.4: up to 10 mm and 8 deg) with an expert that plans the rest from the grasp it made
-    (``aware``), as varied human demonstrations would be; 0 gives the clean expert's."""
-    from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
-    from ms_graspcorrect.envs import make_env, task_grasps
+    The segments come from the trajectory's ``segment_ends`` / ``segment_steps`` / ``grasps``
+    episode keys where it has them (this package's demonstrations), else from :func:`segment_ends`
+    with one grasp per closing of the gripper and a segment's step count fixed where every
+    trajectory gives it the same."""
+    from ms_graspcorrect.kinematics import PandaIK
 
-    data = dict(np.load(path)) if path.is_file() else {}
-    if data and float(data.get("noise", 0.0)) != noise:
-        raise ValueError(f"{path} holds demonstrations with grasp noise {float(data['noise'])}, not {noise}; "
-                         f"use another --out")
-    tried = int(data.get("tried", 0))
-    if tried >= n:
-        return data
-    most = task_grasps(task)
-    env = make_env(task)
-    expert = ScriptedExpert(env, noise=GraspNoise.scaled(noise) if noise > 0 else None, noise_seed=1, aware=True)
-    names = ("obs", "pose", "grip", "grasps", "seed")
-    rows = {k: list(data[k]) for k in names} if data else {k: [] for k in names}
-    if data and "grasps" not in data:  # written before tasks of several grasps: one each
-        rows["grasps"] = [1] * len(rows["seed"])
-    steps = data.get("steps")
-    for i in tqdm(range(tried, n), desc=f"keyframe demos {task}", disable=not progress):
-        seed = DEMO_SEED + i
-        obs, _ = env.reset(seed=seed)
-        expert.reset(seed)
-        labels, seen, info, grasp, t, start, starts = [], [], {}, -1, 0, 0, ()
-        while not expert.finished:
-            action = expert.act()  # plans the next grasp, from the scene in ``obs``, when one ends
-            if expert.grasp_index != grasp:
-                grasp, start = expert.grasp_index, t
-                starts = {0, *expert.segment_ends[:-1]}
-                labels.append(_base_frame_labels(expert))
-            if t - start in starts:
-                seen.append(obs[0].cpu().numpy())
-            obs, _, _, _, info = env.step(action)
-            t += 1
-        if bool(info["success"][0]) and not expert.ik_failed_any.any():
-            for _, _, seg_steps in labels:
-                if steps is not None and (len(seg_steps) != len(steps) or (seg_steps != steps).any()):
-                    raise RuntimeError(f"{task}: the expert's segments changed between grasps or demonstrations")
-                steps = seg_steps
-            pad = lambda a: np.concatenate([a, np.zeros((len(steps) * most - len(a),) + a.shape[1:], a.dtype)])  # noqa: E731
-            rows["obs"].append(pad(np.stack(seen).astype(np.float32)))
-            rows["pose"].append(pad(np.concatenate([p for p, _, _ in labels])))
-            rows["grip"].append(pad(np.concatenate([g for _, g, _ in labels])))
-            rows["grasps"].append(len(labels))
-            rows["seed"].append(seed)
-        if (i + 1) % 10 == 0 or i + 1 == n:
-            if rows["seed"]:
-                save_npz(path, dict(**{k: np.stack(v) for k, v in rows.items()}, steps=steps, tried=np.array(i + 1),
-                                 noise=np.array(noise)))
-    env.close()
-    if not rows["seed"]:
-        raise RuntimeError(f"{task}: none of {n} expert episodes succeeded; no demonstrations")
-    return dict(np.load(path))
+    from .demos import load_demos
+
+    path = Path(path)
+    data = load_demos(path)
+    if data["control_mode"] != "pd_joint_pos":
+        raise ValueError(f"{path}: the keyframe policy reads pd_joint_pos trajectories, not {data['control_mode']} "
+                         f"(convert with replay_trajectory -c pd_joint_pos)")
+    episodes = json.loads(path.with_suffix(".json").read_text())["episodes"]
+    cuts, grasps, fixed = [], [], None
+    for ep, act in zip(episodes, data["actions"]):
+        if "segment_ends" in ep:
+            cuts.append([int(e) for e in ep["segment_ends"]])
+            grasps.append(int(ep["grasps"]))
+            if fixed is not None and fixed != ep["segment_steps"]:
+                raise ValueError(f"{path}: the segments differ between trajectories (episode {ep['episode_id']})")
+            fixed = list(ep["segment_steps"])
+        else:
+            cuts.append(segment_ends(act))
+            grasps.append(max(1, int((np.diff(act[:, 7]) < 0).sum())))
+    per = {len(c) / g for c, g in zip(cuts, grasps)}
+    if len(per) != 1 or not float(next(iter(per))).is_integer():
+        raise ValueError(f"{path}: the trajectories do not share one segment structure per grasp (segments per grasp: "
+                         f"{sorted(per)}); a keyframe policy needs one")
+    k = int(next(iter(per)))
+    if fixed is None:  # a segment's length is fixed where every trajectory and grasp agrees on it
+        lengths = np.concatenate([np.diff([0] + c).reshape(-1, k) for c in cuts])
+        fixed = [int(col[0]) if (col == col[0]).all() else -1 for col in lengths.T]
+    most, ik = max(grasps), PandaIK()
+    rows = {name: [] for name in ("obs", "pose", "grip")}
+    for obs, act, c in zip(data["obs"], data["actions"], cuts):
+        q = torch.as_tensor(act[np.array(c) - 1, :7], dtype=torch.float32)
+        p, r = ik.forward(q)
+        pad = lambda x: np.concatenate([x, np.zeros((most * k - len(x),) + x.shape[1:], np.float32)])  # noqa: E731
+        rows["obs"].append(pad(obs[[0] + c[:-1]]))
+        rows["pose"].append(pad(torch.cat([p, matrix_to_rotation_6d(r)], -1).numpy().astype(np.float32)))
+        rows["grip"].append(pad(act[np.array(c) - 1, 7].astype(np.float32)))
+    seeds = [ep["reset_kwargs"].get("seed", ep["episode_id"]) for ep in episodes]
+    return dict(**{name: np.stack(v) for name, v in rows.items()}, grasps=np.array(grasps, np.int64),
+                steps=np.array(fixed, np.int64), seed=np.array([s[0] if isinstance(s, list) else s for s in seeds], np.int64))
 
 
 def _made_keyframes(data: dict[str, np.ndarray]) -> np.ndarray:
@@ -310,14 +315,17 @@ def main(argv=None) -> None:
     ap.add_argument("--train-demos", type=int, default=None,
                     help="train on the demonstrations of the first N tried seeds only (default: all)")
     ap.add_argument("--demo-dir", type=Path, default=None,
-                    help="read <demo-dir>/<task>/keyframes.npz (default: <out>/<task>/keyframes.npz)")
+                    help="record to / read <demo-dir>/<task>/trajectory.h5 (default: <out>/<task>/trajectory.h5)")
+    ap.add_argument("--trajectory", type=Path, default=None,
+                    help="train on this ManiSkill trajectory (.h5 + .json, pd_joint_pos, state) instead of recording")
     ap.add_argument("--steps", type=int, default=KeyframeConfig.steps)
     ap.add_argument("--obs-noise", type=float, default=KeyframeConfig.obs_noise,
                     help="input noise while training, in units of each feature's std (0: none)")
     ap.add_argument("--out", type=Path, default=Path("results/policies"))
     args = ap.parse_args(argv)
     for task in args.task:
-        data = collect_keyframes(task, args.demos, (args.demo_dir or args.out) / task / "keyframes.npz", args.demo_noise)
+        path = args.trajectory or record_demos(task, args.demos, args.demo_dir or args.out, args.demo_noise)
+        data = trajectory_keyframes(path)
         if args.train_demos is not None:
             keep = data["seed"] < DEMO_SEED + args.train_demos
             data = {k: v[keep] if k in ("obs", "pose", "grip", "grasps", "seed") else v for k, v in data.items()}

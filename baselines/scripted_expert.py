@@ -129,6 +129,10 @@ class ScriptedExpert:
         self.num_grasps = max(int(needed.max()), 1) if needed is not None else 1
         self.grasp_index = 0
         self.ik_failed_any = np.zeros(self.env.num_envs, dtype=bool)
+        #: the control step at which each segment of the episode ends, every grasp's in order
+        #: (what a keyframe policy learns from; :mod:`.demos` stores it with each trajectory)
+        self.episode_segment_ends: list[int] = []
+        self._grasp_start = 0
         self._plan_grasp()
 
     def _plan_grasp(self) -> None:
@@ -155,6 +159,7 @@ class ScriptedExpert:
         #: the plan's keyframes: (TCP pose in the world, steps or None, gripper) per segment, and
         #: the control step at which each segment ends (what a keyframe policy learns from)
         self.segments, self.segment_ends = segments, ends
+        self.episode_segment_ends += [self._grasp_start + int(e) for e in ends]
         self._t = 0
 
     def _plan_from(self, intended: Pose, noise: Pose):
@@ -212,6 +217,7 @@ class ScriptedExpert:
         """The next (B, 8) action: 7 joint targets and the gripper command (+1 open, -1 closed)."""
         if self._t >= self.horizon and self.grasp_index < self.num_grasps - 1:
             self.grasp_index += 1
+            self._grasp_start += self.horizon
             self._plan_grasp()
         t = min(self._t, self.horizon - 1)
         self._t += 1

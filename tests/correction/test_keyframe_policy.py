@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
 
-from ms_graspcorrect.baselines.keyframe_policy import KeyframeConfig, KeyframePolicy, collect_keyframes, train
+from ms_graspcorrect.baselines.demos import load_demos, record_demos
+from ms_graspcorrect.baselines.keyframe_policy import KeyframeConfig, KeyframePolicy, segment_ends, trajectory_keyframes, train
 from ms_graspcorrect.baselines.policies import load_policy
 from ms_graspcorrect.correction import CorrectionConfig, GraspCorrect
 from ms_graspcorrect.evaluation.correction import run_episode
@@ -17,21 +20,36 @@ TASK = "StackBlocks-v1"
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     out = tmp_path_factory.mktemp("kf")
-    data = collect_keyframes(TASK, 12, out / TASK / "keyframes.npz", progress=False)
+    path = record_demos(TASK, 12, out, progress=False)
+    data = trajectory_keyframes(path)
     report = train(TASK, data, out / TASK, KeyframeConfig(steps=1500, hidden=128, holdout=0.2), progress=False)
     return out, data, report
 
 
-def test_demonstrations_resume_and_hold_the_expert_keyframes(trained, tmp_path):
+def test_demonstrations_are_maniskill_trajectories_that_hold_the_expert_keyframes(trained, tmp_path):
     out, data, _ = trained
     d, k, obs_dim = data["obs"].shape
     assert d >= 10 and k == len(data["steps"]) >= 8 and data["pose"].shape == (d, k, 9)
     assert set(np.unique(data["grip"])) == {-1.0, 1.0}
-    # Rerunning with the same count collects nothing new; asking for a different noise is refused.
-    again = collect_keyframes(TASK, 12, out / TASK / "keyframes.npz", progress=False)
-    assert np.array_equal(again["obs"], data["obs"])
-    with pytest.raises(ValueError, match="grasp noise"):
-        collect_keyframes(TASK, 13, out / TASK / "keyframes.npz", noise=0.4, progress=False)
+    path = out / TASK / "trajectory.h5"
+    episodes = json.loads(path.with_suffix(".json").read_text())["episodes"]
+    trajectories = load_demos(path)
+    for ep, obs, act in zip(episodes, trajectories["obs"], trajectories["actions"]):
+        ends = ep["segment_ends"]
+        row = list(data["seed"]).index(ep["reset_kwargs"]["seed"])
+        # a keyframe's observation is the trajectory's at its segment's start; its gripper, the
+        # segment's last command; its pose, the forward kinematics of the segment's last joint target
+        assert np.array_equal(data["obs"][row], obs[[0] + ends[:-1]]) and np.array_equal(data["grip"][row], act[np.array(ends) - 1, 7])
+        # Without the stored ends, the trajectory's own motion gives the same cuts within a step.
+        found = segment_ends(act)
+        assert len(found) == len(ends) and max(abs(a - b) for a, b in zip(found, ends)) <= 1
+    # A trajectory in another control mode is refused, naming it.
+    meta = json.loads(path.with_suffix(".json").read_text())
+    meta["env_info"]["env_kwargs"]["control_mode"] = "pd_joint_delta_pos"
+    (tmp_path / "t.h5").write_bytes(path.read_bytes())
+    (tmp_path / "t.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="pd_joint_delta_pos"):
+        trajectory_keyframes(tmp_path / "t.h5")
 
 
 def test_training_fits_the_keyframes_and_reports_held_out_errors(trained):
@@ -75,7 +93,7 @@ def test_a_task_of_several_grasps_gives_one_grasps_keyframes_per_grasp(tmp_path,
     """PlaceCups-v2 places 1, 2 or 3 mugs: a demonstration holds one grasp's segments per mug,
     zero-filled past its last, and the policy runs as many grasps as the episode's variation needs."""
     task = "PlaceCups-v2"
-    data = collect_keyframes(task, 4, tmp_path / task / "keyframes.npz", progress=False)
+    data = trajectory_keyframes(record_demos(task, 4, tmp_path, chunk=4, progress=False))
     d, kt, _ = data["obs"].shape
     k = len(data["steps"])
     assert kt == 3 * k and set(data["grasps"].tolist()) <= {1, 2, 3} and len(set(data["grasps"].tolist())) >= 2
