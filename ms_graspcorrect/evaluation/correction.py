@@ -232,16 +232,18 @@ def once_table(summary: dict) -> str:
     return "\n".join(lines) if keys else ""
 
 
-def transitions(rows: list[dict]) -> dict:
+def transitions(rows: list[dict], key: str = "success") -> dict:
     """Per (task, policy, condition other than ``without``): how each episode moved against the
-    same episode without the hook: failure->success, success->failure, and both unchanged."""
-    base = {(r["task"], r["policy"], r["seed_set"], r["episode"]): r["success"] for r in rows if r["condition"] == "without"}
+    same episode without the hook: failure->success, success->failure, and both unchanged.
+    ``key``: ``success`` (at the end) or ``success_once`` (rows without it are left out)."""
+    rows = [r for r in rows if key in r]
+    base = {(r["task"], r["policy"], r["seed_set"], r["episode"]): r[key] for r in rows if r["condition"] == "without"}
     out = defaultdict(lambda: {"F->S": 0, "S->F": 0, "S->S": 0, "F->F": 0})
     for r in rows:
         k = (r["task"], r["policy"], r["seed_set"], r["episode"])
         if r["condition"] == "without" or k not in base:
             continue
-        out["|".join((r["task"], r["policy"], r["condition"]))][f"{'SF'[not base[k]]}->{'SF'[not r['success']]}"] += 1
+        out["|".join((r["task"], r["policy"], r["condition"]))][f"{'SF'[not base[k]]}->{'SF'[not r[key]]}"] += 1
     return dict(out)
 
 
@@ -331,6 +333,9 @@ def write_summary(rows: list[dict], out: Path, conditions=CONDITIONS) -> str:
     table = table_1(summary, conds) + "\n\nPer episode, against the same episode without the hook:\n\n" + transitions_table(trans)
     if once_table(summary):
         table += "\n\nSuccess at the end (the rows above) and at some step (ManiSkill's `success_once`):\n\n" + once_table(summary)
+        once = transitions(rows, "success_once")
+        if once:
+            table += "\n\nPer episode, success at some step against the same episode without the hook:\n\n" + transitions_table(once)
     counts = grasp_counts(rows)
     if counts:
         (out / "grasps.json").write_text(json.dumps(counts, indent=1))

@@ -113,6 +113,9 @@ def test_summary_is_mean_and_std_over_seed_sets():
     assert summary["T|p|without"]["once_mean"] == pytest.approx(100 * 4 / 6)
     assert summary["T|p|with"]["once_mean"] == pytest.approx(summary["T|p|with"]["mean"])
     assert "| T | p | without | 50.0 | 66.7 |" in correction_eval.once_table(summary)
+    # with at the end: set 1 episode 0 went F->S; at some step it was S->S (without succeeded once)
+    assert correction_eval.transitions(rows)["T|p|with"]["F->S"] == 2
+    assert correction_eval.transitions(rows, "success_once")["T|p|with"] == {"F->S": 1, "S->F": 0, "S->S": 4, "F->F": 1}
 
 
 def test_ee_labels_are_the_forward_kinematics_of_the_joint_targets():
