@@ -40,17 +40,22 @@ fi
 PY=${PYTHON:-python3}
 stamp=.venv/.ms-graspcorrect-installed
 want=$(cat pyproject.toml scripts/setup.sh | sha256sum | cut -d' ' -f1)
+# The package's extras to install (scripts/test.sh adds ray, so that the Ray tests run); the stamp
+# holds the hash and the extras installed, and extras once installed stay.
+read -r had_hash had_extras 2>/dev/null < "$stamp" || true
+extras=${SETUP_EXTRAS:-test}
+[ "${had_hash:-}" = "$want" ] && extras=$(echo "$extras,${had_extras:-}" | tr ',' '\n' | sed '/^$/d' | sort -u | paste -sd, -)
 if [ ! -x .venv/bin/python ]; then
     echo "setup: creating .venv with $($PY --version)"
     "$PY" -m venv .venv
 fi
-if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+if [ "${had_hash:-}" != "$want" ] || [ "${had_extras:-}" != "$extras" ]; then
     echo "setup: installing CPU torch and ms-graspcorrect into .venv (first time: a few minutes)"
     .venv/bin/python -m pip install -q --upgrade pip
     # The CPU wheel first: with no torch present, a bare `torch` requirement pulls a CUDA build.
     .venv/bin/python -m pip install -q "torch==2.13.0"
-    .venv/bin/python -m pip install -q -e ".[test]"
-    echo "$want" > "$stamp"
+    .venv/bin/python -m pip install -q -e ".[$extras]"
+    echo "$want $extras" > "$stamp"
 fi
 .venv/bin/python - <<'PY'
 import sapien

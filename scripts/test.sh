@@ -3,5 +3,5 @@
 # `bash scripts/test.sh -m slow` runs the slow set).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh
+SETUP_EXTRAS=test,ray bash scripts/setup.sh
 exec .venv/bin/python -m pytest "$@"

@@ -2,6 +2,8 @@
 in the paper's Table 1 form (mean +- std over placement seed sets; resumable; shardable):
 
     ms-graspcorrect-evaluate --episodes 10 --out results/correction
+    ms-graspcorrect-evaluate --ray ...                          # on a local Ray, one worker per CPU
+    ms-graspcorrect-evaluate --ray-address <head>:6379 ...      # on a Ray cluster
     ms-graspcorrect-evaluate --shard 0 --num-shards 2 ...   # and --shard 1 elsewhere, same --out
 
 Processes on one machine can share --out (each appends whole lines to episodes.jsonl). To spread
@@ -64,6 +66,13 @@ class Args:
     """The environment variable that holds the VLM's API key (read from there only, never logged)."""
     videos: int = 0
     """Also record this many episodes per (task, policy, condition) as mp4 (slow: renders every step)."""
+    ray: bool = False
+    """Run the episodes on a local Ray started in this process (the extra ms-graspcorrect[ray]): one
+    worker per CPU, or --ray-workers; this process alone writes the rows."""
+    ray_address: str | None = None
+    """Run the episodes on the Ray cluster at this address (`ray start --head` prints it)."""
+    ray_workers: int | None = None
+    """How many Ray workers (default: the CPUs Ray offers)."""
     summarize_only: bool = False
     """Only rebuild the summary from <out>/*.jsonl."""
     quiet: bool = False
@@ -84,7 +93,9 @@ def run(argv: list[str] | None = None) -> str:
         rows = correction_eval.evaluate(args.tasks, args.policies, args.conditions, args.out, args.seed_sets,
                                         args.episodes, args.shard, args.num_shards, args.policy_dir, args.checkpoint,
                                         args.control_mode, args.first_seed_set, progress=not args.quiet,
-                                        blocking=args.blocking, selector=selector, fresh_scene=args.fresh_scene)
+                                        blocking=args.blocking, selector=selector, fresh_scene=args.fresh_scene,
+                                        ray=dict(address=args.ray_address, workers=args.ray_workers)
+                                        if args.ray or args.ray_address else None)
         for task in args.tasks:
             for pol in args.policies:
                 for cond in args.conditions:

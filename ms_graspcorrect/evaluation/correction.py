@@ -141,6 +141,39 @@ def run_episode(env, hook: GraspCorrect | None, policy, seed: int, max_steps: in
     return row
 
 
+class EpisodeRunner:
+    """Runs evaluation jobs ``(task, policy, condition, seed set, episode)`` one after another,
+    keeping the env of the present task with its hooks and policies (a new task closes them), so
+    that no episode pays for a scene's or a renderer's start."""
+
+    def __init__(self, policy_dir: str = "results/policies", checkpoint: str | None = None,
+                 control_mode: str = "pd_joint_pos", blocking: bool = False, selector=None, fresh_scene: bool = False):
+        self.policy_dir, self.checkpoint, self.control_mode = policy_dir, checkpoint, control_mode
+        self.blocking, self.selector, self.fresh_scene = blocking, selector, fresh_scene
+        self.task, self.env, self.hooks, self.policies = None, None, {}, {}
+
+    def run(self, job: tuple) -> dict:
+        """The row of one episode (:func:`run_episode`'s)."""
+        from ms_graspcorrect.baselines.policies import load_policy
+
+        task, pol, cond, s, i = job
+        if task != self.task:
+            self.close()
+            self.task = task
+            self.env = make_env(task, max_episode_steps=episode_steps(task), control_mode=self.control_mode)
+        if cond not in self.hooks:
+            self.hooks[cond] = hook_for(self.env, cond, self.checkpoint, blocking=self.blocking, selector=self.selector)
+        if pol not in self.policies:
+            self.policies[pol] = load_policy(pol, self.env, task, self.policy_dir)
+        return run_episode(self.env, self.hooks[cond], self.policies[pol], seed=1000 * s + i,
+                           max_steps=episode_steps(task), fresh_scene=self.fresh_scene)
+
+    def close(self) -> None:
+        if self.env is not None:
+            self.env.close()
+        self.task, self.env, self.hooks, self.policies = None, None, {}, {}
+
+
 def jobs(tasks, policies, conditions, seed_sets, episodes, first_seed_set: int = 0):
     return [(t, p, c, s, i) for t in tasks for p in policies for c in conditions
             for s in range(first_seed_set, first_seed_set + seed_sets) for i in range(episodes)]
@@ -149,11 +182,13 @@ def jobs(tasks, policies, conditions, seed_sets, episodes, first_seed_set: int =
 def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episodes: int = 10,
              shard: int = 0, num_shards: int = 1, policy_dir: str = "results/policies", checkpoint: str | None = None,
              control_mode: str = "pd_joint_pos", first_seed_set: int = 0, progress: bool = True,
-             blocking: bool = False, selector=None, fresh_scene: bool = False) -> list[dict]:
+             blocking: bool = False, selector=None, fresh_scene: bool = False, ray: dict | None = None) -> list[dict]:
     """Run the jobs not yet on disk (see the module docstring) and return this run's rows;
     ``selector``: a VLM selector for every hook's detector (default: offline); ``fresh_scene``:
-    rebuild the scene at every reset (see :func:`run_episode`)."""
-    from ms_graspcorrect.baselines.policies import check_policy_spec, load_policy
+    rebuild the scene at every reset (see :func:`run_episode`); ``ray``: run the episodes on Ray
+    workers (:func:`~ms_graspcorrect.evaluation.distributed.run_on_ray`'s options, e.g.
+    ``{"address": None, "workers": 2}``), this process still the only one that writes rows."""
+    from ms_graspcorrect.baselines.policies import check_policy_spec
     from ms_graspcorrect.evaluation.identity import check_resume, job_identity, remember
 
     out.mkdir(parents=True, exist_ok=True)
@@ -179,22 +214,25 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
     check_resume(out, on_disk, {j: hashes[j[:3]] for j in wanted}, {hashes[k]: v for k, v in idents.items()})
     done = {j for j in wanted if hashes[j[:3]] in on_disk.get(j, ())}
     todo = [j for k, j in enumerate(wanted) if k % num_shards == shard and j not in done]
-    envs, hooks, pols = {}, {}, {}
+    settings = dict(policy_dir=policy_dir, checkpoint=checkpoint, control_mode=control_mode, blocking=blocking,
+                    selector=selector, fresh_scene=fresh_scene)
     with open_append(path) as f:
-        for task, pol, cond, s, i in tqdm(todo, desc="episodes", disable=not progress):
-            if task not in envs:
-                for env in envs.values():
-                    env.close()
-                envs, hooks, pols = {task: make_env(task, max_episode_steps=episode_steps(task), control_mode=control_mode)}, {}, {}
-            env = envs[task]
-            if cond not in hooks:
-                hooks[cond] = hook_for(env, cond, checkpoint, blocking=blocking, selector=selector)
-            if pol not in pols:
-                pols[pol] = load_policy(pol, env, task, policy_dir)
-            row = run_episode(env, hooks[cond], pols[pol], seed=1000 * s + i, max_steps=episode_steps(task),
-                              fresh_scene=fresh_scene)
+        def write(job: tuple, row: dict) -> None:  # the only writer of episodes.jsonl
+            task, pol, cond, s, i = job
             append_row(f, dict(task=task, policy=pol, condition=cond, seed_set=s, episode=i, mode=mode,
                                run=hashes[(task, pol, cond)], **row))
+
+        if ray is not None:
+            from ms_graspcorrect.evaluation.distributed import run_on_ray
+
+            run_on_ray(todo, settings, write, progress=progress, **ray)
+        else:
+            runner = EpisodeRunner(**settings)
+            try:
+                for job in tqdm(todo, desc="episodes", disable=not progress):
+                    write(job, runner.run(job))
+            finally:
+                runner.close()
     # Rows of other runs sharing the file (more episodes, other tasks, another identity) stay out;
     # one row per job (a shard that raced another on the same job wrote a twin).
     rows, wanted = {}, set(wanted)
