@@ -67,7 +67,7 @@ def main() -> None:
     outcome = {(r["task"], r["condition"], r["seed"]): r["success"] for r in serial[2]}
     flips = sum(outcome[(r["task"], r["condition"], r["seed"])] != r["success"] for r in on_ray[2])
     n = len(serial[2])
-    print(f"| run | episodes | wall s | episodes / min | peak memory, MB (process tree) |")
+    print("| run | episodes | wall s | episodes / min | peak memory, MB (process tree) |")
     print("|---|---|---|---|---|")
     print(f"| serial | {n} | {serial[0]:.0f} | {60 * n / serial[0]:.1f} | {serial[1]:.0f} |")
     print(f"| Ray, {args.workers} workers (incl. start) | {len(on_ray[2])} | {on_ray[0]:.0f} | "
