@@ -36,7 +36,8 @@ TRAJECTORY = "trajectory"
 
 
 def _settings(task: str, noise: float, chunk: int) -> dict:
-    return dict(task=task, noise=float(noise), chunk=int(chunk), first_seed=DEMO_SEED, control_mode="pd_joint_pos",
+    # format 2: each episode's entry holds the expert's segment_ends / segment_steps / grasps
+    return dict(format=2, task=task, noise=float(noise), chunk=int(chunk), first_seed=DEMO_SEED, control_mode="pd_joint_pos",
                 obs_mode="state", expert="ScriptedExpert(aware=True, noise_seed=1)")
 
 

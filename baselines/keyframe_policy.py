@@ -79,7 +79,7 @@ def segment_ends(actions: np.ndarray, still: float = 1e-4, dip: float = 0.4) -> 
     v = np.r_[np.inf, dq[1:-1] + dq[2:], np.inf]  # v[t]: the speed through action t
     for t in range(2, len(a) - 1):
         if moving[t] and moving[t + 1] and v[t] <= v[t - 1] and v[t] < v[t + 1] \
-                and v[t] < dip * v[max(1, t - 10):t + 10].max():
+                and v[t] < dip * v[max(1, t - 10):min(t + 10, len(a) - 1)].max():
             ends.add(t + 1)
     ends.add(len(a))
     out: list[int] = []
@@ -89,7 +89,7 @@ def segment_ends(actions: np.ndarray, still: float = 1e-4, dip: float = 0.4) -> 
     return out
 
 
-def trajectory_keyframes(path: str | Path) -> dict[str, np.ndarray]:
+def trajectory_keyframes(path: str | Path, task: str | None = None) -> dict[str, np.ndarray]:
     """A keyframe policy's demonstrations from a ManiSkill trajectory (``pd_joint_pos``, flat state
     obs; :func:`~.demos.record_demos` writes them): per trajectory, obs (G * K, obs_dim) at each
     segment's start, pose (G * K, 9) the segment's TCP target in the robot base frame (forward
@@ -100,13 +100,15 @@ def trajectory_keyframes(path: str | Path) -> dict[str, np.ndarray]:
     The segments come from the trajectory's ``segment_ends`` / ``segment_steps`` / ``grasps``
     episode keys where it has them (this package's demonstrations), else from :func:`segment_ends`
     with one grasp per closing of the gripper and a segment's step count fixed where every
-    trajectory gives it the same."""
+    trajectory gives it the same. ``task``, if given, must be the trajectories' env id."""
     from ms_graspcorrect.kinematics import PandaIK
 
     from .demos import load_demos
 
     path = Path(path)
     data = load_demos(path)
+    if task is not None and data["env_id"] != task:
+        raise ValueError(f"{path} holds {data['env_id']} trajectories, not {task}")
     if data["control_mode"] != "pd_joint_pos":
         raise ValueError(f"{path}: the keyframe policy reads pd_joint_pos trajectories, not {data['control_mode']} "
                          f"(convert with replay_trajectory -c pd_joint_pos)")
@@ -139,7 +141,7 @@ def trajectory_keyframes(path: str | Path) -> dict[str, np.ndarray]:
         rows["obs"].append(pad(obs[[0] + c[:-1]]))
         rows["pose"].append(pad(torch.cat([p, matrix_to_rotation_6d(r)], -1).numpy().astype(np.float32)))
         rows["grip"].append(pad(act[np.array(c) - 1, 7].astype(np.float32)))
-    seeds = [ep["reset_kwargs"].get("seed", ep["episode_id"]) for ep in episodes]
+    seeds = [ep.get("reset_kwargs", {}).get("seed", ep.get("episode_seed", ep["episode_id"])) for ep in episodes]
     return dict(**{name: np.stack(v) for name, v in rows.items()}, grasps=np.array(grasps, np.int64),
                 steps=np.array(fixed, np.int64), seed=np.array([s[0] if isinstance(s, list) else s for s in seeds], np.int64))
 
@@ -325,7 +327,7 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
     for task in args.task:
         path = args.trajectory or record_demos(task, args.demos, args.demo_dir or args.out, args.demo_noise)
-        data = trajectory_keyframes(path)
+        data = trajectory_keyframes(path, task)
         if args.train_demos is not None:
             keep = data["seed"] < DEMO_SEED + args.train_demos
             data = {k: v[keep] if k in ("obs", "pose", "grip", "grasps", "seed") else v for k, v in data.items()}

@@ -43,8 +43,7 @@ want=$(cat pyproject.toml scripts/setup.sh | sha256sum | cut -d' ' -f1)
 # The package's extras to install (scripts/test.sh adds ray, so that the Ray tests run); the stamp
 # holds the hash and the extras installed, and extras once installed stay.
 read -r had_hash had_extras 2>/dev/null < "$stamp" || true
-extras=${SETUP_EXTRAS:-test}
-[ "${had_hash:-}" = "$want" ] && extras=$(echo "$extras,${had_extras:-}" | tr ',' '\n' | sed '/^$/d' | sort -u | paste -sd, -)
+extras=$(echo "${SETUP_EXTRAS:-test},${had_extras:-}" | tr ',' '\n' | sed '/^$/d' | sort -u | paste -sd, -)
 if [ ! -x .venv/bin/python ]; then
     echo "setup: creating .venv with $($PY --version)"
     "$PY" -m venv .venv

@@ -7,10 +7,10 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
 import threading
 import time
 
+import psutil
 import pytest
 
 ray = pytest.importorskip("ray")
@@ -46,8 +46,16 @@ def test_ray_gives_the_serial_outcomes_per_seed(local_ray, tmp_path):
 
 
 def _ray_worker_pids() -> list[int]:
-    out = subprocess.run(["pgrep", "-f", "ray::_Worker"], capture_output=True, text=True).stdout
-    return [int(p) for p in out.split()]
+    """This test's Ray workers: processes under this one (the local Ray it started) whose title
+    Ray set to the actor's class."""
+    pids = []
+    for p in psutil.Process().children(recursive=True):
+        try:
+            if "ray::_Worker" in " ".join(p.cmdline()):
+                pids.append(p.pid)
+        except psutil.Error:
+            pass
+    return pids
 
 
 def test_a_worker_killed_mid_run_loses_no_row_and_duplicates_none(local_ray, tmp_path):
@@ -58,11 +66,12 @@ def test_a_worker_killed_mid_run_loses_no_row_and_duplicates_none(local_ray, tmp
         path = out / "episodes.jsonl"
         deadline = time.time() + 600
         while time.time() < deadline:
-            if path.is_file() and path.read_text().strip():
+            rows_now = len(path.read_text().splitlines()) if path.is_file() else 0
+            if rows_now:
                 pids = _ray_worker_pids()
                 if pids:
                     os.kill(pids[0], signal.SIGKILL)
-                    killed.append(pids[0])
+                    killed.append((pids[0], rows_now))
                     return
             time.sleep(0.2)
 
@@ -71,7 +80,7 @@ def test_a_worker_killed_mid_run_loses_no_row_and_duplicates_none(local_ray, tmp
     rows = correction_eval.evaluate(TASKS, ["expert"], CONDITIONS, out, seed_sets=1, episodes=3, progress=False,
                                     fresh_scene=True, ray=dict(workers=2))
     killer.join(timeout=10)
-    assert killed, "no worker was killed: the run ended before its first row was read"
+    assert killed and killed[0][1] < 12, "no worker was killed mid-run"
     lines = [json.loads(x) for x in (out / "episodes.jsonl").read_text().splitlines()]
     keys = [(r["task"], r["condition"], r["seed_set"], r["episode"]) for r in lines]
     assert len(keys) == len(set(keys)) == 12 and len(rows) == 12

@@ -72,7 +72,7 @@ class Args:
     ray_address: str | None = None
     """Run the episodes on the Ray cluster at this address (`ray start --head` prints it)."""
     ray_workers: int | None = None
-    """How many Ray workers (default: the CPUs Ray offers)."""
+    """How many Ray workers (implies --ray; default: the CPUs Ray offers)."""
     summarize_only: bool = False
     """Only rebuild the summary from <out>/*.jsonl."""
     quiet: bool = False
@@ -95,7 +95,7 @@ def run(argv: list[str] | None = None) -> str:
                                         args.control_mode, args.first_seed_set, progress=not args.quiet,
                                         blocking=args.blocking, selector=selector, fresh_scene=args.fresh_scene,
                                         ray=dict(address=args.ray_address, workers=args.ray_workers)
-                                        if args.ray or args.ray_address else None)
+                                        if args.ray or args.ray_address or args.ray_workers else None)
         for task in args.tasks:
             for pol in args.policies:
                 for cond in args.conditions:

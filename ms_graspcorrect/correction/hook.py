@@ -413,9 +413,13 @@ class GraspCorrect(gym.Wrapper):
             rec.images = {}  # written (or not asked for): drop them, so that records stay small
         self.records.append(rec)
 
-    def close(self):
+    def release(self) -> None:
+        """Close what the hook owns (its record writer, its twin env), not the env it wraps."""
         self.writer.close()
         self.shadow.close()
+
+    def close(self):
+        self.release()
         return super().close()
 
 

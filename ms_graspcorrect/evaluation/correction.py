@@ -169,6 +169,9 @@ class EpisodeRunner:
                            max_steps=episode_steps(task), fresh_scene=self.fresh_scene)
 
     def close(self) -> None:
+        for hook in self.hooks.values():
+            if hook is not None:
+                hook.release()
         if self.env is not None:
             self.env.close()
         self.task, self.env, self.hooks, self.policies = None, None, {}, {}
@@ -225,6 +228,9 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
         if ray is not None:
             from ms_graspcorrect.evaluation.distributed import run_on_ray
 
+            # Workers may run elsewhere: the folders as this process sees them.
+            settings.update(policy_dir=str(Path(policy_dir).resolve()),
+                            checkpoint=None if checkpoint is None else str(Path(checkpoint).resolve()))
             run_on_ray(todo, settings, write, progress=progress, **ray)
         else:
             runner = EpisodeRunner(**settings)
@@ -246,18 +252,18 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
 def summarize(rows: list[dict]) -> dict:
     """Success rate per (task, policy, condition): per seed set, mean and std over seed sets; and
     ``once_mean``, the rate of episodes successful at some step, where every row records it."""
-    per, once = defaultdict(lambda: defaultdict(list)), defaultdict(list)
+    per, once = defaultdict(lambda: defaultdict(list)), defaultdict(lambda: defaultdict(list))
     for r in rows:
         per[(r["task"], r["policy"], r["condition"])][r["seed_set"]].append(r["success"])
-        once[(r["task"], r["policy"], r["condition"])].append(r.get("success_once"))
+        once[(r["task"], r["policy"], r["condition"])][r["seed_set"]].append(r.get("success_once"))
     out = {}
     for key, sets in per.items():
         rates = [100 * float(np.mean(v)) for _, v in sorted(sets.items())]
         out["|".join(key)] = dict(task=key[0], policy=key[1], condition=key[2], rates=rates,
                                   mean=float(np.mean(rates)), std=float(np.std(rates)),
                                   episodes=int(sum(len(v) for v in sets.values())))
-        if None not in once[key]:
-            out["|".join(key)]["once_mean"] = 100 * float(np.mean(once[key]))
+        if all(None not in v for v in once[key].values()):  # as ``mean``: over the seed sets' rates
+            out["|".join(key)]["once_mean"] = float(np.mean([100 * np.mean(v) for _, v in sorted(once[key].items())]))
     return out
 
 

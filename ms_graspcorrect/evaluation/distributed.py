@@ -6,11 +6,12 @@ actors. Each actor is one worker process holding an
 policies) for as long as the run lasts. The scheduling is by *cell*, one (task, policy,
 condition, seed set): an idle worker takes the next episode of its cell, or the next cell when
 its own is done, so it keeps its env and warm renderer across a cell's episodes and moves to
-another task only between cells. Each episode is one actor call, and its row comes back to the
+another task only between cells; when no cell is left, it takes half of the episodes left in the
+largest cell another worker holds, so that no worker idles while another has a queue. Each episode is one actor call, and its row comes back to the
 driver as soon as it is done. The driver alone writes ``episodes.jsonl``, so resume works exactly
 as in the serial path.
 
-If a worker dies (killed, out of memory, its node lost), Ray restarts the actor
+If a worker dies (killed, out of memory, its node lost: ``RayActorError`` or ``OutOfMemoryError``), Ray restarts the actor
 (``max_restarts=-1``: a new process, which builds its env again on its next call) and does not
 retry the call itself (``max_task_retries=0``). The driver resubmits the lost episode, at most
 ``attempts`` times in all (calls refused while the actor restarts are asked again every second,
@@ -77,12 +78,15 @@ def run_on_ray(todo: list[tuple], settings: dict, write: Callable[[tuple, dict],
                workers: int | None = None, attempts: int = 3, restart_wait_s: int = 120, progress: bool = True) -> None:
     """Run ``todo`` on Ray workers built with ``settings`` (:class:`EpisodeRunner`'s arguments),
     calling ``write(job, row)`` in this process as each row arrives (see the module docstring)."""
+    if not todo:
+        return
     import ray
 
     cpus = start_ray(address, workers)
-    if not todo:
-        return
     n = max(1, min(workers or cpus, cpus, len(todo)))
+    # Older Rays have no ActorUnavailableError; an actor killed for memory raises OutOfMemoryError.
+    unavailable = getattr(ray.exceptions, "ActorUnavailableError", ())
+    lost = (ray.exceptions.RayActorError, getattr(ray.exceptions, "OutOfMemoryError", ray.exceptions.RayActorError))
     actor_class = ray.remote(num_cpus=1, max_restarts=-1, max_task_retries=0)(_Worker)
     actors = [actor_class.remote(settings) for _ in range(n)]
     queue, own = cells(todo), {k: deque() for k in range(n)}
@@ -93,6 +97,10 @@ def run_on_ray(todo: list[tuple], settings: dict, write: Callable[[tuple, dict],
     def submit(k: int) -> None:
         if not own[k] and queue:
             own[k] = queue.popleft()
+        if not own[k]:  # no cell left: take the second half of the largest one another worker holds
+            j = max(own, key=lambda i: len(own[i]))
+            for _ in range(len(own[j]) // 2):
+                own[k].appendleft(own[j].pop())
         if own[k]:
             job = own[k].popleft()
             tries[job] = tries.get(job, 0) + 1
@@ -107,14 +115,14 @@ def run_on_ray(todo: list[tuple], settings: dict, write: Callable[[tuple, dict],
             k, job = pending.pop(ref)
             try:
                 row = ray.get(ref)
-            except ray.exceptions.ActorUnavailableError as e:  # still restarting: ask again shortly
+            except unavailable as e:  # still restarting: ask again shortly
                 waits[job] = waits.get(job, 0) + 1
                 if waits[job] > restart_wait_s:
                     raise RuntimeError(f"the worker for episode {job} did not come back in {restart_wait_s} s") from e
                 tries[job] -= 1
                 time.sleep(1.0)
                 own[k].appendleft(job)
-            except ray.exceptions.RayActorError as e:  # the worker died: Ray restarts it, we resubmit
+            except lost as e:  # the worker died: Ray restarts it, we resubmit
                 if tries[job] >= attempts:
                     raise RuntimeError(f"episode {job} lost its worker {attempts} times; giving up") from e
                 own[k].appendleft(job)
@@ -127,5 +135,8 @@ def run_on_ray(todo: list[tuple], settings: dict, write: Callable[[tuple, dict],
     finally:
         bar.close()
         for a in actors:
-            ray.kill(a)
+            try:
+                ray.kill(a)
+            except Exception:  # noqa: BLE001 - already gone; the others must still go
+                pass
 
