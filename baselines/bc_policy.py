@@ -127,10 +127,10 @@ def demonstrations(data: dict, task: str) -> dict[str, np.ndarray]:
     ``act`` (N, 8) and ``episode`` (N,). The trajectories must be ``task``'s, in ``pd_joint_pos``."""
     from ms_graspcorrect.envs import check_single_grasp
 
+    from .demos import check_demos
+
     check_single_grasp(task)
-    if data["env_id"] != task or data["control_mode"] != "pd_joint_pos":
-        raise ValueError(f"BC learns {task} in pd_joint_pos; these trajectories are {data['env_id']} in "
-                         f"{data['control_mode']} (convert them with replay_trajectory -c pd_joint_pos)")
+    check_demos(data, task, "pd_joint_pos", "BC")
     obs = [o[:len(a)] for o, a in zip(data["obs"], data["actions"])]
     return dict(obs=np.concatenate(obs), act=np.concatenate(data["actions"]),
                 episode=np.concatenate([np.full(len(a), i) for i, a in enumerate(data["actions"])]))

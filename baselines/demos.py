@@ -118,7 +118,8 @@ def record_demos(task: str, n: int, out: Path, noise: float = 0.0, chunk: int = 
 
 def load_demos(path: str | Path) -> dict:
     """``obs`` and ``actions`` of every trajectory in a ManiSkill ``.h5`` (+ its ``.json``), as
-    :func:`record_demos` or ManiSkill's own tools write them, and the file's env id and control mode."""
+    :func:`record_demos` or ManiSkill's own tools write them, the file's env id and control mode,
+    and its ``.json``'s episode entries."""
     import h5py
 
     path = Path(path)
@@ -137,7 +138,16 @@ def load_demos(path: str | Path) -> dict:
     if not obs:
         raise ValueError(f"{path} holds no trajectories")
     env = meta["env_info"]
-    return dict(obs=obs, actions=actions, env_id=env["env_id"], control_mode=env["env_kwargs"]["control_mode"])
+    return dict(obs=obs, actions=actions, env_id=env["env_id"], control_mode=env["env_kwargs"]["control_mode"],
+                episodes=meta["episodes"])
+
+
+def check_demos(data: dict, task: str | None, control_mode: str, who: str) -> None:
+    """Refuse :func:`load_demos`'s ``data`` unless it holds ``task``'s trajectories (any task when
+    ``None``) in ``control_mode``, naming ``who`` reads them and how to convert them."""
+    if (task is not None and data["env_id"] != task) or data["control_mode"] != control_mode:
+        raise ValueError(f"{who} learns {task or data['env_id']} in {control_mode}; these trajectories are "
+                         f"{data['env_id']} in {data['control_mode']} (convert them with replay_trajectory -c {control_mode})")
 
 
 def demo_arguments(description: str, demos: int) -> argparse.ArgumentParser:

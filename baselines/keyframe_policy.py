@@ -103,16 +103,12 @@ def trajectory_keyframes(path: str | Path, task: str | None = None) -> dict[str,
     trajectory gives it the same. ``task``, if given, must be the trajectories' env id."""
     from ms_graspcorrect.kinematics import PandaIK
 
-    from .demos import load_demos
+    from .demos import check_demos, load_demos
 
     path = Path(path)
     data = load_demos(path)
-    if task is not None and data["env_id"] != task:
-        raise ValueError(f"{path} holds {data['env_id']} trajectories, not {task}")
-    if data["control_mode"] != "pd_joint_pos":
-        raise ValueError(f"{path}: the keyframe policy reads pd_joint_pos trajectories, not {data['control_mode']} "
-                         f"(convert with replay_trajectory -c pd_joint_pos)")
-    episodes = json.loads(path.with_suffix(".json").read_text())["episodes"]
+    check_demos(data, task, "pd_joint_pos", f"the keyframe policy ({path})")
+    episodes = data["episodes"]
     cuts, grasps, fixed = [], [], None
     for ep, act in zip(episodes, data["actions"]):
         if "segment_ends" in ep:

@@ -375,8 +375,9 @@ def write_summary(rows: list[dict], out: Path, conditions=CONDITIONS) -> str:
     trans = transitions(rows)
     (out / "transitions.json").write_text(json.dumps(trans, indent=1))
     table = table_1(summary, conds) + "\n\nPer episode, against the same episode without the hook:\n\n" + transitions_table(trans)
-    if once_table(summary):
-        table += "\n\nSuccess at the end (the rows above) and at some step (ManiSkill's `success_once`):\n\n" + once_table(summary)
+    once_rates = once_table(summary)
+    if once_rates:
+        table += "\n\nSuccess at the end (the rows above) and at some step (ManiSkill's `success_once`):\n\n" + once_rates
         once = transitions(rows, "success_once")
         if once:
             table += "\n\nPer episode, success at some step against the same episode without the hook:\n\n" + transitions_table(once)

@@ -7,16 +7,16 @@ policies) for as long as the run lasts. The scheduling is by *cell*, one (task, 
 condition, seed set): an idle worker takes the next episode of its cell, or the next cell when
 its own is done, so it keeps its env and warm renderer across a cell's episodes and moves to
 another task only between cells; when no cell is left, it takes half of the episodes left in the
-largest cell another worker holds, so that no worker idles while another has a queue. Each episode is one actor call, and its row comes back to the
-driver as soon as it is done. The driver alone writes ``episodes.jsonl``, so resume works exactly
+largest cell another worker holds, so that no worker idles while another has a queue. Each
+episode is one actor call, and its row comes back to the driver as soon as it is done. The driver alone writes ``episodes.jsonl``, so resume works exactly
 as in the serial path.
 
-If a worker dies (killed, out of memory, its node lost: ``RayActorError`` or ``OutOfMemoryError``), Ray restarts the actor
-(``max_restarts=-1``: a new process, which builds its env again on its next call) and does not
-retry the call itself (``max_task_retries=0``). The driver resubmits the lost episode, at most
-``attempts`` times in all (calls refused while the actor restarts are asked again every second,
-for up to ``restart_wait_s``). Only the episode in flight is lost, and it has no row yet, so nothing is
-duplicated. An error raised *inside* an episode (a bug, a bad checkpoint) is not retried: it
+If a worker dies (killed, out of memory, its node lost: ``RayActorError`` or
+``OutOfMemoryError``), Ray restarts the actor (``max_restarts=-1``: a new process, which builds
+its env again on its next call) and does not retry the call itself (``max_task_retries=0``). The
+driver resubmits the lost episode, at most ``attempts`` times in all (calls refused while the
+actor restarts are asked again every second, up to ``restart_wait_s`` times). Only the episode in
+flight is lost, and it has no row yet, so nothing is duplicated. An error raised *inside* an episode (a bug, a bad checkpoint) is not retried: it
 stops the run, as it would in the serial path.
 
 ``address=None`` starts a local Ray in this process, with ``workers`` CPUs (default: all of this
@@ -26,7 +26,6 @@ have the package and its assets installed (``scripts/setup.sh``).
 
 from __future__ import annotations
 
-import os
 import time
 from collections import deque
 from typing import Callable
@@ -39,9 +38,6 @@ class _Worker:
 
     def __init__(self, settings: dict):
         self.settings, self.runner = settings, None
-
-    def pid(self) -> int:
-        return os.getpid()
 
     def run(self, job: tuple) -> dict:
         from ms_graspcorrect.evaluation.correction import EpisodeRunner
