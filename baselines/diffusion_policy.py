@@ -55,6 +55,24 @@ class DPConfig:
     ema_power: float = 0.75
     holdout: float = 0.1
     seed: int = 0
+    # pd_joint_pos only: the chunk's arm joint targets are learnt relative to the joint positions
+    # observed now (the first 7 state features), so the [-1, 1] range spans a motion, not the
+    # whole workspace
+    relative_arm: bool = True
+    action_repeat: int = 1  # learn from every k-th step; each action is held for k env steps
+    binary_gripper: bool = True  # snap the gripper command to the demonstrations' two levels
+
+
+# what a checkpoint written before these fields existed was trained with
+_LEGACY = dict(relative_arm=False, action_repeat=1, binary_gripper=False)
+
+
+def subsample(obs: np.ndarray, actions: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """A trajectory at every ``k``-th step: observations ``0, k, 2k, ...`` and, after each, the
+    target the demonstration held ``k`` steps later (absolute targets, so holding it ``k`` steps
+    goes where the demonstration went)."""
+    n = len(actions) // k
+    return obs[0:n * k + 1:k], actions[k - 1:n * k:k]
 
 
 class Windows:
@@ -100,7 +118,8 @@ class DiffusionPolicy:
 
     def __init__(self, net: ConditionalUnet1D, ck: dict, env=None):
         self.net, self.ck, self.env = net.eval(), ck, env
-        self.cfg = DPConfig(**{**ck["config"], "down_dims": tuple(ck["config"]["down_dims"])})
+        self.cfg = DPConfig(**{**_LEGACY, **ck["config"], "down_dims": tuple(ck["config"]["down_dims"])})
+        self.arm = ck.get("arm_dims", 0) if self.cfg.relative_arm else 0
         self.stats = ck["stats"]
         _, self.sampler = _schedulers(self.cfg)
         self.generator = torch.Generator().manual_seed(self.cfg.seed)
@@ -116,7 +135,8 @@ class DiffusionPolicy:
         return cls(net, ck, env)
 
     def reset(self, seed: int | None = None) -> None:
-        self.history: collections.deque = collections.deque(maxlen=self.cfg.obs_horizon)
+        k = self.cfg.action_repeat
+        self.seen: collections.deque = collections.deque(maxlen=(self.cfg.obs_horizon - 1) * k + 1)
         self.queue: collections.deque = collections.deque()
         self._last_step = None
         if seed is not None:
@@ -132,7 +152,13 @@ class DiffusionPolicy:
         for t in self.sampler.timesteps:
             eps = self.net(x, t.expand(len(cond)), cond)
             x = self.sampler.step(eps, t, x, generator=self.generator).prev_sample
-        return (x.clamp(-1, 1) + 1) / 2 * (s["act_max"] - s["act_min"]) + s["act_min"]
+        chunk = (x.clamp(-1, 1) + 1) / 2 * (s["act_max"] - s["act_min"]) + s["act_min"]
+        if self.arm:
+            chunk = relative(history, chunk, self.arm, +1)
+        if self.cfg.binary_gripper and "gripper_levels" in s:
+            lo, hi = s["gripper_levels"]
+            chunk[..., -1] = torch.where(chunk[..., -1] > (lo + hi) / 2, hi, lo)
+        return chunk
 
     def act(self, obs) -> torch.Tensor:
         if isinstance(obs, dict):
@@ -144,33 +170,59 @@ class DiffusionPolicy:
         obs = obs.reshape(-1, self.ck["obs_dim"])
         step = int(self.env.unwrapped.elapsed_steps.max()) if self.env is not None else None
         if step is not None and self._last_step is not None and step != self._last_step + 1:
-            self.history.clear()  # someone else drove the env: start again from what is seen now
+            self.seen.clear()  # someone else drove the env: start again from what is seen now
             self.queue.clear()
         self._last_step = step
-        self.history.extend([obs] * (self.cfg.obs_horizon if not self.history else 1))
+        self.seen.append(obs)
         if not self.queue:
-            chunk = self.sample(torch.stack(list(self.history), 1))
-            start = self.cfg.obs_horizon - 1  # the chunk starts at the history's first step
-            self.queue.extend(chunk[:, start:start + self.cfg.act_horizon].unbind(1))
+            h, k = self.cfg.obs_horizon, self.cfg.action_repeat
+            # every k-th frame back from now, the first one standing in for those before the start
+            history = [self.seen[max(0, len(self.seen) - 1 - (h - 1 - i) * k)] for i in range(h)]
+            chunk = self.sample(torch.stack(history, 1))
+            start = h - 1  # the chunk starts at the history's first step
+            self.queue.extend(a for a in chunk[:, start:start + self.cfg.act_horizon].unbind(1) for _ in range(k))
         action = self.queue.popleft()
         return action.to(self.env.unwrapped.device) if self.env is not None else action
 
 
-def _stats(obs: list[np.ndarray], actions: list[np.ndarray]) -> dict:
-    o, a = torch.as_tensor(np.concatenate(obs)), torch.as_tensor(np.concatenate(actions))
+def relative(history: torch.Tensor, chunk: torch.Tensor, arm: int, sign: int = -1) -> torch.Tensor:
+    """The chunk's first ``arm`` action features minus (``sign=-1``) or plus (``+1``) the joint
+    positions of the history's last observation."""
+    out = chunk.clone()
+    out[..., :arm] += sign * history[:, -1, None, :arm]
+    return out
+
+
+def _stats(win: Windows, arm: int, gripper: bool) -> dict:
+    o, a = win[torch.arange(len(win))]
+    if arm:
+        a = relative(o, a, arm)
+    o, a = o[:, -1], a.flatten(0, 1)
     lo, hi = a.min(0).values, a.max(0).values
-    return dict(obs_mean=o.mean(0), obs_std=o.std(0).clamp(min=1e-3), act_min=lo, act_max=torch.maximum(hi, lo + 1e-3))
+    stats = dict(obs_mean=o.mean(0), obs_std=o.std(0).clamp(min=1e-3), act_min=lo, act_max=torch.maximum(hi, lo + 1e-3))
+    levels = torch.unique(a[:, -1])
+    if gripper and len(levels) == 2:  # an open/close gripper command
+        stats["gripper_levels"] = levels
+    return stats
 
 
-def _normalise(data: dict, stats: dict) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    om, os_ = stats["obs_mean"].numpy(), stats["obs_std"].numpy()
-    lo, hi = stats["act_min"].numpy(), stats["act_max"].numpy()
-    return ([(o - om) / os_ for o in data["obs"]], [(a - lo) / (hi - lo) * 2 - 1 for a in data["actions"]])
+def _arm_dims(data: dict) -> int:
+    """How many leading action features are joint targets the state's leading features track
+    (``pd_joint_pos``: the 7 arm joints), checked on the demonstrations; 0 for other modes."""
+    if data["control_mode"] != "pd_joint_pos":
+        return 0
+    arm = data["actions"][0].shape[1] - 1
+    lag = np.median(np.concatenate([np.abs(a[:, :arm] - o[1:len(a) + 1, :arm]).max(1)
+                                    for o, a in zip(data["obs"], data["actions"])]))
+    if lag > 0.1:
+        raise ValueError(f"the observations' first {arm} features do not follow the pd_joint_pos targets (median gap "
+                         f"{lag:.3f} rad): is the state's start the joint positions? Train with relative_arm=False")
+    return arm
 
 
 def action_error(policy: DiffusionPolicy, obs: list[np.ndarray], actions: list[np.ndarray], stride: int = 4) -> float:
     """Mean squared error, in the normalised [-1, 1] action units, of the executed part of the
-    chunks the policy samples at every ``stride``-th step of raw trajectories."""
+    chunks the policy samples at every ``stride``-th step of the (subsampled) trajectories."""
     cfg, s = policy.cfg, policy.stats
     win = Windows(obs, actions, cfg)
     k = torch.arange(0, len(win), stride)
@@ -201,10 +253,13 @@ def train(demos: str | Path, out: str | Path, cfg: DPConfig = DPConfig(), resume
     order = np.random.default_rng(cfg.seed).permutation(n)
     n_test = int(round(cfg.holdout * n)) if n >= 4 else 0
     test, fit = sorted(order[:n_test].tolist()), sorted(order[n_test:].tolist())
-    raw = {k: [data[k][i] for i in fit] for k in ("obs", "actions")}
-    stats = _stats(raw["obs"], raw["actions"])
+    arm = _arm_dims(data) if cfg.relative_arm else 0
+    trajs = [subsample(o, a, cfg.action_repeat) for o, a in zip(data["obs"], data["actions"])]
+    raw = {"obs": [trajs[i][0] for i in fit], "actions": [trajs[i][1] for i in fit]}
     obs_dim, act_dim = data["obs"][0].shape[1], data["actions"][0].shape[1]
-    win = Windows(*_normalise(raw, stats), cfg)
+    win = Windows(raw["obs"], raw["actions"], cfg)
+    stats = _stats(win, arm, cfg.binary_gripper)
+    lo, span = stats["act_min"], stats["act_max"] - stats["act_min"]
     torch.manual_seed(cfg.seed)
     net = ConditionalUnet1D(act_dim, cfg.obs_horizon * obs_dim, cfg.down_dims)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -234,7 +289,7 @@ def train(demos: str | Path, out: str | Path, cfg: DPConfig = DPConfig(), resume
         save_checkpoint(dict(weights=net.state_dict(), ema=shadow.state_dict(), optimizer=opt.state_dict(),
                              lr_schedule=sched.state_dict(), ema_state=ema.state_dict(), rng=g.get_state(), step=step,
                              config=asdict(cfg), identity=ident, stats=stats, obs_dim=obs_dim, act_dim=act_dim,
-                             env_id=data["env_id"], control_mode=data["control_mode"], demos=str(demos),
+                             env_id=data["env_id"], control_mode=data["control_mode"], arm_dims=arm, demos=str(demos),
                              fit=fit, held_out=test), ck_path)
 
     net.train()
@@ -242,6 +297,9 @@ def train(demos: str | Path, out: str | Path, cfg: DPConfig = DPConfig(), resume
     bar = tqdm(range(step, last), initial=step, total=cfg.steps, desc=f"DP {data['env_id']}", disable=not progress)
     for step in bar:
         o, a = win[torch.randint(len(win), (cfg.batch,), generator=g)]
+        if arm:
+            a = relative(o, a, arm)
+        o, a = (o - stats["obs_mean"]) / stats["obs_std"], (a - lo) / span * 2 - 1
         noise = torch.randn(a.shape, generator=g)
         t = torch.randint(0, cfg.diffusion_steps, (cfg.batch,), generator=g)
         loss = torch.nn.functional.mse_loss(net(ddpm.add_noise(a, noise, t), t, o.flatten(1)), noise)
@@ -263,8 +321,8 @@ def train(demos: str | Path, out: str | Path, cfg: DPConfig = DPConfig(), resume
                   held_out=len(test), steps=cfg.steps,
                   fit_action_mse=round(action_error(policy, raw["obs"], raw["actions"]), 5))
     if test:
-        report["held_out_action_mse"] = round(action_error(policy, [data["obs"][i] for i in test],
-                                                           [data["actions"][i] for i in test]), 5)
+        report["held_out_action_mse"] = round(action_error(policy, [trajs[i][0] for i in test],
+                                                           [trajs[i][1] for i in test]), 5)
     (out / "dp_eval.json").write_text(json.dumps(report, indent=1))
     return report
 
@@ -277,9 +335,16 @@ def main(argv=None) -> None:
     ap.add_argument("--batch", type=int, default=DPConfig.batch)
     ap.add_argument("--resume", action="store_true", help="go on with <out>/dp.pt")
     ap.add_argument("--save-every", type=int, default=1000)
+    ap.add_argument("--action-repeat", type=int, default=DPConfig.action_repeat,
+                    help="learn from every k-th step and hold each action k steps")
+    ap.add_argument("--act-horizon", type=int, default=DPConfig.act_horizon, help="actions executed per chunk")
+    ap.add_argument("--absolute-arm", action="store_true",
+                    help="pd_joint_pos: learn absolute joint targets, not targets relative to the joints now")
     ap.add_argument("--until", type=int, default=None, help="stop at this step (go on later with --resume)")
     args = ap.parse_args(argv)
-    report = train(args.demos, args.out, replace(DPConfig(), steps=args.steps, batch=args.batch), args.resume,
+    report = train(args.demos, args.out, replace(
+        DPConfig(), steps=args.steps, batch=args.batch, action_repeat=args.action_repeat,
+        act_horizon=args.act_horizon, relative_arm=not args.absolute_arm), args.resume,
                    args.save_every, args.until)
     print(json.dumps(report, indent=1) if report else f"stopped at step {args.until}; --resume goes on")
 

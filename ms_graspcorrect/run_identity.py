@@ -1,7 +1,7 @@
 """Run identity of an output folder: the settings that determine its results, kept in ``run.json``.
 
 A run writes its identity into its folder the first time; a later run into the same folder (a
-resume, another shard) must bring the same identity, so results made with other settings are
+resume, another process) must bring the same identity, so results made with other settings are
 never mixed or silently replaced. ``run.json`` holds ``{"identity": ..., "package_version": ...,
 "created": ...}``; only ``identity`` is compared.
 """

@@ -32,12 +32,11 @@ def test_torn_last_line_is_ignored_and_corrupt_middle_line_raises(tmp_path):
         read_results(path)
 
 
-def test_shards_partition_the_jobs():
+def test_jobs_cover_every_task_noise_and_seed_once_and_check_the_noise_first():
     all_jobs = expert_eval.jobs(["a", "b"], [0.0, 1.0], range(5))
-    shards = [expert_eval.jobs(["a", "b"], [0.0, 1.0], range(5), shard=i, num_shards=3) for i in range(3)]
-    assert sorted(j.key for s in shards for j in s) == sorted(j.key for j in all_jobs)
-    with pytest.raises(ValueError, match=r"shard must be in \[0, 3\)"):
-        expert_eval.jobs(["a"], [0.0], range(1), shard=3, num_shards=3)
+    assert len({j.key for j in all_jobs}) == len(all_jobs) == 20
+    with pytest.raises(ValueError):
+        expert_eval.jobs(["a"], [-1.0], range(1))
 
 
 def test_fresh_scene_rows_are_recorded_and_not_mixed_with_others(tmp_path):

@@ -1,6 +1,6 @@
-"""Evaluation on a local Ray of 2 workers: the same per-seed outcomes as the serial path, and a
-worker killed by its pid mid-run leaves no duplicate and no lost row. Runs only where the extra
-``ms-graspcorrect[ray]`` is installed (CI installs it)."""
+"""Evaluation and data generation on a local Ray of 2 workers: the same per-seed outcomes (and
+the same pairs) as the serial path, and a worker killed by its pid mid-run leaves no duplicate and
+no lost row. Runs only where the extra ``ms-graspcorrect[ray]`` is installed (CI installs it)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,11 @@ import pytest
 
 ray = pytest.importorskip("ray")
 
+import numpy as np  # noqa: E402
+
 from ms_graspcorrect.evaluation import correction as correction_eval  # noqa: E402
+from ms_graspcorrect.evaluation import expert as expert_eval  # noqa: E402
+from ms_graspcorrect.training import pairs  # noqa: E402
 
 TASKS, CONDITIONS = ["PickCube-v1", "StackCube-v1"], ["without", "with"]
 
@@ -85,3 +89,29 @@ def test_a_worker_killed_mid_run_loses_no_row_and_duplicates_none(local_ray, tmp
     keys = [(r["task"], r["condition"], r["seed_set"], r["episode"]) for r in lines]
     assert len(keys) == len(set(keys)) == 12 and len(rows) == 12
     assert set(keys) == {(t, c, 0, i) for t in TASKS for c in CONDITIONS for i in range(3)}
+
+
+def test_expert_episodes_on_ray_match_the_serial_rows(local_ray, tmp_path):
+    jobs = expert_eval.jobs(TASKS, [0.0, 1.0], range(2))
+    serial = expert_eval.run(jobs, tmp_path / "serial", progress=False, fresh_scene=True)
+    on_ray = expert_eval.run(jobs, tmp_path / "ray", progress=False, fresh_scene=True, ray=dict(workers=2))
+    key = lambda r: (r["task"], r["noise_scale"], r["seed"])  # noqa: E731
+    same = ("success", "steps", "ik_failed", "noise_offset", "cause")
+    assert len(on_ray) == len(serial) == 8
+    assert {key(r): [r[k] for k in same] for r in on_ray} == {key(r): [r[k] for k in same] for r in serial}
+
+
+def test_pairs_on_ray_are_the_serial_pairs_written_once(local_ray, tmp_path):
+    task, seeds = "InsertPeg-v1", range(3)
+    serial = pairs.generate(task, tmp_path / "serial", seeds, chunk_size=1, progress=False)
+    on_ray = pairs.generate(task, tmp_path / "ray", seeds, chunk_size=1, progress=False, ray=dict(workers=2))
+    assert (serial.pairs, on_ray.pairs, on_ray.chunks) == (3, 3, 3)
+    assert pairs.generate(task, tmp_path / "ray", seeds, chunk_size=1, progress=False, ray=dict(workers=2)).chunks == 0
+    a, b = ([pairs.read_chunk(h) for h in pairs.chunk_paths(tmp_path / d / task)] for d in ("serial", "ray"))
+    assert [c["seed"].tolist() for c in a] == [c["seed"].tolist() for c in b] == [[0], [1], [2]]
+    for x, y in zip(a, b):
+        for k in ("noisy/action", "clean/action", "noisy/qpos", "robot_segmentation_ids"):
+            np.testing.assert_allclose(x[k], y[k], atol=1e-5, err_msg=k)
+        # The finger pads' contacts after closing differed by up to 0.07 mm between the two runs
+        # (PhysX carries state across resets, and a worker resets in another order).
+        np.testing.assert_allclose(x["clean/contacts"], y["clean/contacts"], atol=5e-4)

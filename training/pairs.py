@@ -1,4 +1,4 @@
-"""Grasp pairs for the GCBC policy: generation (sharded, resumable) and a checked reader.
+"""Grasp pairs for the GCBC policy: generation (resumable, serial or on Ray) and a checked reader.
 
 The paper's protocol (appendix A.2, "Data Generation Protocol") in ManiSkill: for each seed the
 noisy expert (randomised grasp waypoints, :class:`GraspNoise`) runs to its grasp moment t(g) and
@@ -23,6 +23,7 @@ with other settings (``run.json``, :mod:`ms_graspcorrect.run_identity`) is refus
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import platform
@@ -74,15 +75,7 @@ class PairFileError(ValueError):
     """A pair file (or its sidecar) is missing, truncated, corrupt or lacks a field."""
 
 
-# ---------------------------------------------------------------------------------------- seeds
-def shard_seeds(seeds: Iterable[int], shard: int = 0, num_shards: int = 1) -> list[int]:
-    """The seeds shard ``shard`` of ``num_shards`` generates: every ``num_shards``-th by position."""
-    if num_shards < 1 or not 0 <= shard < num_shards:
-        raise ValueError(f"need 0 <= shard < num_shards; got shard={shard}, num_shards={num_shards}")
-    seeds = list(seeds)
-    return seeds[shard::num_shards]
-
-
+# ---------------------------------------------------------------------------------------- chunks
 def chunk_paths(task_dir: Path) -> list[Path]:
     """Completed chunks of a task folder (those with a sidecar), sorted by name."""
     return sorted(p.with_suffix(".h5") for p in Path(task_dir).glob("pairs_*.json"))
@@ -165,23 +158,57 @@ def _put_frame(arrays: dict, prefix: str, frame) -> None:
         arrays[f"{prefix}/{name}"] = getattr(frame, name)[0]
 
 
-def generate(task: str, out: Path, seeds: Sequence[int], noise=None, noise_seed: int = 0, shard: int = 0,
-             num_shards: int = 1, chunk_size: int = 10, limit: int | None = None,
-             progress: bool = True, env=None) -> GenerationStats:
-    """Generate the pairs of ``task`` for this shard's part of ``seeds`` into ``out/<task>/``.
+class PairRunner:
+    """Generates the pairs of one block of seeds at a time, keeping an env and its two experts
+    per task: a job is ``(task, seeds)``, its result ``(pairs, skips, seconds, robot link
+    segmentation ids)``. ``env``: an env of
+    the (one) task to use instead of making one (left open)."""
 
-    Seeds already in a complete chunk of the folder (whichever shard wrote it) are skipped, so a
-    rerun resumes and several processes with the same ``seeds`` and ``num_shards`` and different
-    ``shard`` fill one folder without overlap. ``limit`` stops after that many new seeds (for
-    tests of interruption). ``env``: an env of ``task`` to reuse (made with
-    :func:`ms_graspcorrect.envs.make_env`; it is left open), else one is made and closed. Returns
-    what this call did.
+    def __init__(self, noise, noise_seed: int = 0, env=None, progress=None):
+        self.noise, self.noise_seed, self.given, self.progress = noise, noise_seed, env, progress
+        self.task, self.env = None, None
+
+    def run(self, job: tuple) -> tuple[list[Pair], list[dict], float, np.ndarray]:
+        from ms_graspcorrect.baselines import ScriptedExpert
+        from ms_graspcorrect.envs import make_env
+        from ms_graspcorrect.grasp_moment import robot_segmentation_ids
+
+        task, block = job
+        if task != self.task:
+            self.close()
+            self.task, self.env = task, self.given if self.given is not None else make_env(task)
+            self.noisy = ScriptedExpert(self.env, noise=self.noise, noise_seed=self.noise_seed)
+            self.clean = ScriptedExpert(self.env)
+            self.robot_ids = robot_segmentation_ids(self.env)
+        pairs, skips, t0 = [], [], time.perf_counter()
+        for seed in block:
+            res = generate_pair(self.env, self.noisy, self.clean, int(seed))
+            (pairs if isinstance(res, Pair) else skips).append(res)
+            if self.progress is not None:
+                self.progress.update(1)
+        return pairs, skips, time.perf_counter() - t0, self.robot_ids
+
+    def close(self) -> None:
+        if self.env is not None and self.env is not self.given:
+            self.env.close()
+        self.task, self.env = None, None
+
+
+def generate(task: str, out: Path, seeds: Sequence[int], noise=None, noise_seed: int = 0, chunk_size: int = 10,
+             limit: int | None = None, progress: bool = True, env=None, ray: dict | None = None) -> GenerationStats:
+    """Generate the pairs of ``task`` for ``seeds`` into ``out/<task>/``, ``chunk_size`` seeds a
+    chunk.
+
+    Seeds already in a complete chunk of the folder are skipped, so a rerun resumes. ``limit``
+    stops after that many new seeds (for tests of interruption). ``env``: an env of ``task`` to
+    reuse (made with :func:`ms_graspcorrect.envs.make_env`; it is left open), else one is made and
+    closed. ``ray``: generate the chunks on Ray workers
+    (:func:`~ms_graspcorrect.evaluation.distributed.run_on_ray`'s options), this process still the
+    only one that writes them. Returns what this call did.
     """
     from tqdm import tqdm
 
-    from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
-    from ms_graspcorrect.envs import make_env
-    from ms_graspcorrect.grasp_moment import robot_segmentation_ids
+    from ms_graspcorrect.baselines import GraspNoise
 
     noise = GraspNoise() if noise is None else noise
     task_dir = Path(out) / task
@@ -192,37 +219,36 @@ def generate(task: str, out: Path, seeds: Sequence[int], noise=None, noise_seed:
     write_or_check(task_dir, identity)
     set_aside_bad_chunks(task_dir)
     stored, skipped = done_seeds(task_dir)
-    todo = [s for s in shard_seeds(seeds, shard, num_shards) if s not in stored and s not in skipped]
+    todo = [s for s in seeds if s not in stored and s not in skipped]
     if limit is not None:
         todo = todo[:limit]
     stats = GenerationStats()
     if not todo:
         return stats
-    own_env = env is None
-    env = make_env(task) if own_env else env
-    noisy_expert = ScriptedExpert(env, noise=noise, noise_seed=noise_seed)
-    clean_expert = ScriptedExpert(env)
-    robot_ids = robot_segmentation_ids(env)
-    bar = tqdm(total=len(todo), desc=f"{task} shard {shard}/{num_shards}", disable=not progress)
+    blocks = [(task, tuple(int(s) for s in todo[k:k + chunk_size])) for k in range(0, len(todo), chunk_size)]
     start = time.perf_counter()
-    try:
-        for k in range(0, len(todo), chunk_size):
-            block = todo[k:k + chunk_size]
-            pairs, skips = [], []
-            t0 = time.perf_counter()
-            for seed in block:
-                res = generate_pair(env, noisy_expert, clean_expert, int(seed))
-                (pairs if isinstance(res, Pair) else skips).append(res)
-                bar.update(1)
-            write_chunk(task_dir, task, block, pairs, skips, robot_ids, noise, noise_seed,
-                        seconds=time.perf_counter() - t0)
-            stats.pairs += len(pairs)
-            stats.skipped += skips
-            stats.chunks += 1
-    finally:
-        bar.close()
-        if own_env:
-            env.close()
+
+    def write(job: tuple, result: tuple) -> None:  # the only writer of the task folder
+        pairs, skips, seconds, robot_ids = result
+        write_chunk(task_dir, task, list(job[1]), pairs, skips, robot_ids, noise, noise_seed, seconds=seconds)
+        stats.pairs += len(pairs)
+        stats.skipped += skips
+        stats.chunks += 1
+
+    if ray is not None:
+        from ms_graspcorrect.evaluation.distributed import run_on_ray
+
+        run_on_ray(blocks, functools.partial(PairRunner, noise, noise_seed), write, progress=progress,
+                   cell=lambda job: job[0], unit=f"{task} chunks", **ray)
+    else:
+        bar = tqdm(total=len(todo), desc=task, disable=not progress)
+        runner = PairRunner(noise, noise_seed, env, progress=bar)
+        try:
+            for job in blocks:
+                write(job, runner.run(job))
+        finally:
+            bar.close()
+            runner.close()
     stats.seconds = time.perf_counter() - start
     return stats
 
@@ -232,7 +258,7 @@ _ENV_DEFAULTS = dict(control_mode="pd_joint_pos", robot_uids="panda_wristcam")
 
 
 def run_identity(task: str, noise, noise_seed: int, env=None) -> dict:
-    """The settings that determine a task folder's pairs (not the seeds, shards or chunk size)."""
+    """The settings that determine a task folder's pairs (not the seeds or the chunk size)."""
     u = env.unwrapped if env is not None else None
     return dict(format=FORMAT, format_version=FORMAT_VERSION, task=task, noise=asdict(noise), noise_seed=noise_seed,
                 control_mode=u.control_mode if u is not None else _ENV_DEFAULTS["control_mode"],

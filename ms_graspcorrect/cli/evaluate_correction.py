@@ -1,14 +1,13 @@
 """Success with and without GraspCorrect (and with the oracle stable grasp), per task and policy,
-in the paper's Table 1 form (mean +- std over placement seed sets; resumable; shardable):
+in the paper's Table 1 form (mean +- std over placement seed sets; resumable):
 
     ms-graspcorrect-evaluate --episodes 10 --out results/correction
     ms-graspcorrect-evaluate --ray ...                          # on a local Ray, one worker per CPU
     ms-graspcorrect-evaluate --ray-address <head>:6379 ...      # on a Ray cluster
-    ms-graspcorrect-evaluate --shard 0 --num-shards 2 ...   # and --shard 1 elsewhere, same --out
 
-Processes on one machine can share --out (each appends whole lines to episodes.jsonl). To spread
-the run over machines, give each machine a shard, copy the episodes.jsonl files into one folder as
-episodes-<k>.jsonl and run once more with --summarize-only on it.
+On Ray the workers run the episodes and this process alone writes the rows (docs/ray.md). Rows
+from elsewhere merge by copying their files into one folder as episodes-<k>.jsonl and running once
+more with --summarize-only on it.
 """
 
 from __future__ import annotations
@@ -19,12 +18,13 @@ from pathlib import Path
 import tyro
 
 from ms_graspcorrect.cli.errors import guarded
+from ms_graspcorrect.cli.ray_options import RayOptions
 from ms_graspcorrect.evaluation import correction as correction_eval
 from ms_graspcorrect.tasks import TASK_IDS
 
 
 @dataclass
-class Args:
+class Args(RayOptions):
     tasks: tuple[str, ...] = TASK_IDS
     """Task ids (this package's and the stock PickCube-v1, StackCube-v1, PegInsertionSide-v1, PlugCharger-v1)."""
     policies: tuple[str, ...] = ("expert",)
@@ -41,10 +41,6 @@ class Args:
     """Index of the first seed set (e.g. 2 to stay clear of the seeds GCBC pairs were made from)."""
     out: Path = Path("results/correction")
     """Folder for episodes.jsonl (appended, resumable), runs/ (each row's run identity) and the summaries."""
-    shard: int = 0
-    """This process' share of the jobs: every num_shards-th job from this index."""
-    num_shards: int = 1
-    """How many processes split the jobs (each with its own --shard, the same --out)."""
     policy_dir: str = "results/policies"
     """Where `keyframe` and `bc` find <task>/keyframe.pt and <task>/bc.pt."""
     checkpoint: str | None = None
@@ -66,13 +62,6 @@ class Args:
     """The environment variable that holds the VLM's API key (read from there only, never logged)."""
     videos: int = 0
     """Also record this many episodes per (task, policy, condition) as mp4 (slow: renders every step)."""
-    ray: bool = False
-    """Run the episodes on a local Ray started in this process (the extra ms-graspcorrect[ray]): one
-    worker per CPU, or --ray-workers; this process alone writes the rows."""
-    ray_address: str | None = None
-    """Run the episodes on the Ray cluster at this address (`ray start --head` prints it)."""
-    ray_workers: int | None = None
-    """How many Ray workers (implies --ray; default: the CPUs Ray offers)."""
     summarize_only: bool = False
     """Only rebuild the summary from <out>/*.jsonl."""
     quiet: bool = False
@@ -91,11 +80,10 @@ def run(argv: list[str] | None = None) -> str:
 
         selector = vlm_selector_from_cli(args.vlm_base_url, args.vlm_model, args.vlm_api_key_env)
         rows = correction_eval.evaluate(args.tasks, args.policies, args.conditions, args.out, args.seed_sets,
-                                        args.episodes, args.shard, args.num_shards, args.policy_dir, args.checkpoint,
+                                        args.episodes, args.policy_dir, args.checkpoint,
                                         args.control_mode, args.first_seed_set, progress=not args.quiet,
                                         blocking=args.blocking, selector=selector, fresh_scene=args.fresh_scene,
-                                        ray=dict(address=args.ray_address, workers=args.ray_workers)
-                                        if args.ray or args.ray_address or args.ray_workers else None)
+                                        ray=args.ray_options())
         for task in args.tasks:
             for pol in args.policies:
                 for cond in args.conditions:

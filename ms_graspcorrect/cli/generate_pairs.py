@@ -1,7 +1,8 @@
-"""Generate the GCBC training pairs (o, a, o*, a*) per task; sharded and resumable:
+"""Generate the GCBC training pairs (o, a, o*, a*) per task; resumable, serial or on Ray:
 
     ms-graspcorrect-pairs --pairs 200 --out data/pairs
-    ms-graspcorrect-pairs --shard 0 --num-shards 4 ...   # on four processes or machines
+    ms-graspcorrect-pairs --ray ...                          # on a local Ray, one worker per CPU
+    ms-graspcorrect-pairs --ray-address <head>:6379 ...      # on a Ray cluster (docs/ray.md)
 
 A rerun skips the seeds already in complete chunks, so an interrupted run resumes; a chunk that
 fails its read check is set aside and generated again. A rerun with other generation settings
@@ -18,13 +19,14 @@ import tyro
 
 from ms_graspcorrect.baselines import GraspNoise
 from ms_graspcorrect.cli.errors import guarded
+from ms_graspcorrect.cli.ray_options import RayOptions
 from ms_graspcorrect.envs import check_task
 from ms_graspcorrect.tasks import TASK_IDS
 from ms_graspcorrect.training import pairs
 
 
 @dataclass
-class Args:
+class Args(RayOptions):
     tasks: tuple[str, ...] = TASK_IDS
     """Task ids."""
     pairs: int = 200
@@ -42,10 +44,6 @@ class Args:
     """Grasp noise: yaw bound (deg) about the approach axis."""
     noise_tilt_deg: float = GraspNoise.tilt_deg
     """Grasp noise: tilt bound (deg) of the approach axis."""
-    shard: int = 0
-    """This process's shard (seeds shard, shard+num_shards, ...)."""
-    num_shards: int = 1
-    """Number of shards the seeds are split into."""
     chunk_size: int = 10
     """Pairs per chunk file; an interruption loses at most one chunk of work."""
     limit: int | None = None
@@ -63,9 +61,9 @@ def run(argv: list[str] | None = None) -> dict:
         check_task(task)
     report = {}
     for task in args.tasks:
-        st = pairs.generate(task, args.out, seeds, noise=noise, noise_seed=args.noise_seed, shard=args.shard,
-                            num_shards=args.num_shards, chunk_size=args.chunk_size, limit=args.limit,
-                            progress=not args.quiet)
+        st = pairs.generate(task, args.out, seeds, noise=noise, noise_seed=args.noise_seed,
+                            chunk_size=args.chunk_size, limit=args.limit, progress=not args.quiet,
+                            ray=args.ray_options())
         stored, skipped = pairs.done_seeds(args.out / task)
         per_seed = st.seconds_per_seed
         report[task] = dict(new_pairs=st.pairs, new_skipped=len(st.skipped), seconds=round(st.seconds, 1),

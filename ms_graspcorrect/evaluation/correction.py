@@ -31,11 +31,13 @@ Episode ``i`` of seed set ``s`` resets with seed ``1000 * s + i`` in every condi
 policy draws the same noise for the same seed, so the conditions differ only by the hook. While the
 hook executes a correction its env's actions are ignored, so the loop does not step the policy
 (policies with an internal clock, like the scripted expert, wait). Rows are appended to
-``episodes.jsonl`` as they finish; a rerun resumes; ``shard``/``num_shards`` split the jobs.
+``episodes.jsonl`` as they finish; a rerun resumes; ``ray`` spreads the jobs over Ray workers
+(:mod:`.distributed`).
 """
 
 from __future__ import annotations
 
+import functools
 import json
 from collections import defaultdict
 from dataclasses import replace
@@ -183,7 +185,7 @@ def jobs(tasks, policies, conditions, seed_sets, episodes, first_seed_set: int =
 
 
 def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episodes: int = 10,
-             shard: int = 0, num_shards: int = 1, policy_dir: str = "results/policies", checkpoint: str | None = None,
+             policy_dir: str = "results/policies", checkpoint: str | None = None,
              control_mode: str = "pd_joint_pos", first_seed_set: int = 0, progress: bool = True,
              blocking: bool = False, selector=None, fresh_scene: bool = False, ray: dict | None = None) -> list[dict]:
     """Run the jobs not yet on disk (see the module docstring) and return this run's rows;
@@ -216,7 +218,7 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
         on_disk[key(r)].add(r.get("run"))
     check_resume(out, on_disk, {j: hashes[j[:3]] for j in wanted}, {hashes[k]: v for k, v in idents.items()})
     done = {j for j in wanted if hashes[j[:3]] in on_disk.get(j, ())}
-    todo = [j for k, j in enumerate(wanted) if k % num_shards == shard and j not in done]
+    todo = [j for j in wanted if j not in done]
     settings = dict(policy_dir=policy_dir, checkpoint=checkpoint, control_mode=control_mode, blocking=blocking,
                     selector=selector, fresh_scene=fresh_scene)
     with open_append(path) as f:
@@ -231,7 +233,7 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
             # Workers may run elsewhere: the folders as this process sees them.
             settings.update(policy_dir=str(Path(policy_dir).resolve()),
                             checkpoint=None if checkpoint is None else str(Path(checkpoint).resolve()))
-            run_on_ray(todo, settings, write, progress=progress, **ray)
+            run_on_ray(todo, functools.partial(EpisodeRunner, **settings), write, progress=progress, **ray)
         else:
             runner = EpisodeRunner(**settings)
             try:
@@ -240,7 +242,7 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
             finally:
                 runner.close()
     # Rows of other runs sharing the file (more episodes, other tasks, another identity) stay out;
-    # one row per job (a shard that raced another on the same job wrote a twin).
+    # one row per job (two runs that raced on one folder may have written a twin).
     rows, wanted = {}, set(wanted)
     for r in read_results(path):
         k = key(r)

@@ -1,15 +1,19 @@
-"""Evaluation episodes on Ray (the optional extra ``ms-graspcorrect[ray]``): from two cores to a cluster.
+"""Evaluation and data generation on Ray (the optional extra ``ms-graspcorrect[ray]``): from two
+cores to a cluster.
 
-:func:`run_on_ray` runs the jobs of :func:`~ms_graspcorrect.evaluation.correction.evaluate` on Ray
-actors. Each actor is one worker process holding an
-:class:`~ms_graspcorrect.evaluation.correction.EpisodeRunner` (its own ManiSkill env, hooks and
-policies) for as long as the run lasts. The scheduling is by *cell*, one (task, policy,
-condition, seed set): an idle worker takes the next episode of its cell, or the next cell when
+:func:`run_on_ray` runs jobs on Ray actors: the episodes of
+:func:`~ms_graspcorrect.evaluation.correction.evaluate` and of
+:func:`~ms_graspcorrect.evaluation.expert.run`, and the pair chunks of
+:func:`~ms_graspcorrect.training.pairs.generate`. Each actor is one worker process holding a
+*runner* (an :class:`~ms_graspcorrect.evaluation.correction.EpisodeRunner`: its own ManiSkill env,
+hooks and policies; or the expert's or the pairs' runner) for as long as the run lasts. The
+scheduling is by *cell* (for the evaluation one (task, policy, condition, seed set)): an idle worker takes the next episode of its cell, or the next cell when
 its own is done, so it keeps its env and warm renderer across a cell's episodes and moves to
 another task only between cells; when no cell is left, it takes half of the episodes left in the
 largest cell another worker holds, so that no worker idles while another has a queue. Each
-episode is one actor call, and its row comes back to the driver as soon as it is done. The driver alone writes ``episodes.jsonl``, so resume works exactly
-as in the serial path.
+job is one actor call, and its result comes back to the driver as soon as it is done. The driver
+alone writes the results (``episodes.jsonl``, the pair chunks), so resume works exactly as in the
+serial path.
 
 If a worker dies (killed, out of memory, its node lost: ``RayActorError`` or
 ``OutOfMemoryError``), Ray restarts the actor (``max_restarts=-1``: a new process, which builds
@@ -28,30 +32,34 @@ from __future__ import annotations
 
 import time
 from collections import deque
-from typing import Callable
+from typing import Callable, Hashable
 
 from tqdm import tqdm
 
 
 class _Worker:
-    """The body of a Ray actor: one :class:`EpisodeRunner`, built on the first call."""
+    """The body of a Ray actor: one runner (``make_runner()``, anything with ``run(job)``), built
+    on the first call."""
 
-    def __init__(self, settings: dict):
-        self.settings, self.runner = settings, None
+    def __init__(self, make_runner: Callable):
+        self.make_runner, self.runner = make_runner, None
 
-    def run(self, job: tuple) -> dict:
-        from ms_graspcorrect.evaluation.correction import EpisodeRunner
-
+    def run(self, job):
         if self.runner is None:
-            self.runner = EpisodeRunner(**self.settings)
+            self.runner = self.make_runner()
         return self.runner.run(job)
 
 
-def cells(todo: list[tuple]) -> deque:
-    """The jobs grouped by (task, policy, condition, seed set), in their first job's order."""
-    out: dict[tuple, list] = {}
+def evaluation_cell(job: tuple) -> tuple:
+    """An evaluation job's cell: (task, policy, condition, seed set)."""
+    return job[:4]
+
+
+def cells(todo: list, cell: Callable[[Hashable], Hashable] = evaluation_cell) -> deque:
+    """The jobs grouped by ``cell(job)``, in their first job's order."""
+    out: dict = {}
     for job in todo:
-        out.setdefault(job[:4], []).append(job)
+        out.setdefault(cell(job), []).append(job)
     return deque(deque(jobs) for jobs in out.values())
 
 
@@ -70,10 +78,12 @@ def start_ray(address: str | None = None, workers: int | None = None) -> int:
     return int(ray.cluster_resources().get("CPU", 1))
 
 
-def run_on_ray(todo: list[tuple], settings: dict, write: Callable[[tuple, dict], None], address: str | None = None,
-               workers: int | None = None, attempts: int = 3, restart_wait_s: int = 120, progress: bool = True) -> None:
-    """Run ``todo`` on Ray workers built with ``settings`` (:class:`EpisodeRunner`'s arguments),
-    calling ``write(job, row)`` in this process as each row arrives (see the module docstring)."""
+def run_on_ray(todo: list, make_runner: Callable, write: Callable, address: str | None = None,
+               workers: int | None = None, attempts: int = 3, restart_wait_s: int = 120, progress: bool = True,
+               cell: Callable = evaluation_cell, unit: str = "episodes") -> None:
+    """Run the (hashable) jobs ``todo`` on Ray workers, each with its own ``make_runner()`` (a
+    picklable callable), calling ``write(job, result)`` in this process as each result arrives
+    (see the module docstring)."""
     if not todo:
         return
     import ray
@@ -84,8 +94,8 @@ def run_on_ray(todo: list[tuple], settings: dict, write: Callable[[tuple, dict],
     unavailable = getattr(ray.exceptions, "ActorUnavailableError", ())
     lost = (ray.exceptions.RayActorError, getattr(ray.exceptions, "OutOfMemoryError", ray.exceptions.RayActorError))
     actor_class = ray.remote(num_cpus=1, max_restarts=-1, max_task_retries=0)(_Worker)
-    actors = [actor_class.remote(settings) for _ in range(n)]
-    queue, own = cells(todo), {k: deque() for k in range(n)}
+    actors = [actor_class.remote(make_runner) for _ in range(n)]
+    queue, own = cells(todo, cell), {k: deque() for k in range(n)}
     tries: dict[tuple, int] = {}
     waits: dict[tuple, int] = {}
     pending: dict = {}
@@ -104,7 +114,7 @@ def run_on_ray(todo: list[tuple], settings: dict, write: Callable[[tuple, dict],
 
     for k in range(n):
         submit(k)
-    bar = tqdm(total=len(todo), desc=f"episodes on {n} Ray workers", disable=not progress)
+    bar = tqdm(total=len(todo), desc=f"{unit} on {n} Ray workers", disable=not progress)
     try:
         while pending:
             (ref,), _ = ray.wait(list(pending), num_returns=1)
@@ -114,15 +124,15 @@ def run_on_ray(todo: list[tuple], settings: dict, write: Callable[[tuple, dict],
             except unavailable as e:  # still restarting: ask again shortly
                 waits[job] = waits.get(job, 0) + 1
                 if waits[job] > restart_wait_s:
-                    raise RuntimeError(f"the worker for episode {job} did not come back in {restart_wait_s} s") from e
+                    raise RuntimeError(f"the worker for job {job} did not come back in {restart_wait_s} s") from e
                 tries[job] -= 1
                 time.sleep(1.0)
                 own[k].appendleft(job)
             except lost as e:  # the worker died: Ray restarts it, we resubmit
                 if tries[job] >= attempts:
-                    raise RuntimeError(f"episode {job} lost its worker {attempts} times; giving up") from e
+                    raise RuntimeError(f"job {job} lost its worker {attempts} times; giving up") from e
                 own[k].appendleft(job)
-            except ray.exceptions.RayTaskError as e:  # the episode itself raised: as in the serial path
+            except ray.exceptions.RayTaskError as e:  # the job itself raised: as in the serial path
                 raise e.as_instanceof_cause() from None
             else:
                 write(job, row)

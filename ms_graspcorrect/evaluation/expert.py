@@ -1,12 +1,13 @@
-"""Success of the scripted experts per task and grasp-noise level, resumable and shardable.
+"""Success of the scripted experts per task and grasp-noise level, resumable, serial or on Ray.
 
 Each finished episode is appended to ``episodes.jsonl`` (one JSON object a line, flushed and
-fsynced), so an interrupted run resumes where it stopped and shards can run in separate processes
-or machines and be merged by concatenating their files.
+fsynced) by this process alone, so an interrupted run resumes where it stopped; ``ray`` spreads the
+episodes over Ray workers (:mod:`.distributed`).
 """
 
 from __future__ import annotations
 
+import functools
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -31,21 +32,50 @@ class Job:
         return f"{self.task}|{self.noise_scale:g}|{self.seed}"
 
 
-def jobs(tasks: Sequence[str], noise_scales: Sequence[float], seeds: Iterable[int], shard: int = 0, num_shards: int = 1) -> list[Job]:
-    if not 0 <= shard < num_shards:
-        raise ValueError(f"shard must be in [0, {num_shards}); got {shard}")
+def jobs(tasks: Sequence[str], noise_scales: Sequence[float], seeds: Iterable[int]) -> list[Job]:
     for s in noise_scales:
         GraspNoise.scaled(s)  # validates before any simulation starts
-    all_jobs = [Job(t, float(s), int(seed)) for t in tasks for s in noise_scales for seed in seeds]
-    return all_jobs[shard::num_shards]
+    return [Job(t, float(s), int(seed)) for t in tasks for s in noise_scales for seed in seeds]
 
 
-def run(jobs_: Sequence[Job], out_dir: Path, progress: bool = True, fresh_scene: bool = False) -> list[dict]:
+class ExpertRunner:
+    """Runs expert episodes one after another, keeping an env per task and an expert per noise
+    level."""
+
+    def __init__(self, fresh_scene: bool = False):
+        self.fresh_scene, self.envs, self.experts = fresh_scene, {}, {}
+
+    def run(self, job: Job) -> dict:
+        if job.task not in self.envs:
+            self.envs[job.task] = make_env(job.task)
+        key = (job.task, job.noise_scale)
+        if key not in self.experts:
+            self.experts[key] = ScriptedExpert(self.envs[job.task], noise=GraspNoise.scaled(job.noise_scale))
+        r = self.experts[key].run_episode(job.seed, options=dict(reconfigure=True) if self.fresh_scene else None)
+        row = dict(task=job.task, noise_scale=job.noise_scale, seed=job.seed, success=bool(r.success[0]),
+                   seconds=round(r.seconds, 4), steps=r.steps, ik_failed=bool(r.ik_failed[0]),
+                   noise_offset=[round(float(x), 5) for x in r.noise_offset[0]],
+                   **{k: _scalar(r.info[k][0]) for k in END_STATE if k in r.info})
+        row["cause"] = failure_cause(row)
+        if self.fresh_scene:
+            row["fresh_scene"] = True
+        return row
+
+    def close(self) -> None:
+        for env in self.envs.values():
+            env.close()
+        self.envs, self.experts = {}, {}
+
+
+def run(jobs_: Sequence[Job], out_dir: Path, progress: bool = True, fresh_scene: bool = False,
+        ray: dict | None = None) -> list[dict]:
     """Run the jobs not yet in ``out_dir/episodes.jsonl`` and return every result there.
 
     ``fresh_scene``: rebuild the scene before each episode, so that its outcome does not depend
     on the episodes run before it in the same process (PhysX keeps state across resets). Rows
-    record it, and a folder holds rows of one kind only.
+    record it, and a folder holds rows of one kind only. ``ray``: run the episodes on Ray workers
+    (:func:`~ms_graspcorrect.evaluation.distributed.run_on_ray`'s options), this process still the
+    only one that writes rows.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "episodes.jsonl"
@@ -56,25 +86,19 @@ def run(jobs_: Sequence[Job], out_dir: Path, progress: bool = True, fresh_scene:
                          f"fresh_scene={fresh_scene}: use another --out, or move those rows aside")
     done = {f"{r['task']}|{r['noise_scale']:g}|{r['seed']}" for r in previous}
     todo = [j for j in jobs_ if j.key not in done]
-    envs, experts = {}, {}
     with open_append(path) as f:
-        for job in tqdm(todo, desc="expert episodes", disable=not progress, unit="ep"):
-            if job.task not in envs:
-                envs[job.task] = make_env(job.task)
-            key = (job.task, job.noise_scale)
-            if key not in experts:
-                experts[key] = ScriptedExpert(envs[job.task], noise=GraspNoise.scaled(job.noise_scale))
-            r = experts[key].run_episode(job.seed, options=dict(reconfigure=True) if fresh_scene else None)
-            row = dict(task=job.task, noise_scale=job.noise_scale, seed=job.seed, success=bool(r.success[0]),
-                       seconds=round(r.seconds, 4), steps=r.steps, ik_failed=bool(r.ik_failed[0]),
-                       noise_offset=[round(float(x), 5) for x in r.noise_offset[0]],
-                       **{k: _scalar(r.info[k][0]) for k in END_STATE if k in r.info})
-            row["cause"] = failure_cause(row)
-            if fresh_scene:
-                row["fresh_scene"] = True
-            append_row(f, row)
-    for env in envs.values():
-        env.close()
+        if ray is not None:
+            from ms_graspcorrect.evaluation.distributed import run_on_ray
+
+            run_on_ray(todo, functools.partial(ExpertRunner, fresh_scene), lambda job, row: append_row(f, row),
+                       progress=progress, cell=lambda job: (job.task, job.noise_scale), unit="expert episodes", **ray)
+        else:
+            runner = ExpertRunner(fresh_scene)
+            try:
+                for job in tqdm(todo, desc="expert episodes", disable=not progress, unit="ep"):
+                    append_row(f, runner.run(job))
+            finally:
+                runner.close()
     return read_results(path)
 
 

@@ -1,7 +1,7 @@
 """What an evaluation row depends on beyond its key (task, policy, condition, seed set, episode).
 
 Each row carries ``run``: a short hash of its job's identity, and ``<out>/runs/<hash>.json``
-holds the identity itself (written once, atomically, so shards sharing ``--out`` never race):
+holds the identity itself (written once, atomically, so runs sharing ``--out`` never race):
 
 - the package version and the envs' control mode;
 - the policy spec and, when it names a file (keyframe, BC, TorchScript), that file's digest;
@@ -62,7 +62,7 @@ def remember(out: Path, ident: dict) -> str:
     path = out / "runs" / f"{h}.json"
     if not path.exists():
         path.parent.mkdir(parents=True, exist_ok=True)
-        write_new(path, json.loads(json.dumps(ident, default=str)))  # once: a shard racing us writes the same
+        write_new(path, json.loads(json.dumps(ident, default=str)))  # once: a run racing us writes the same
     return h
 
 

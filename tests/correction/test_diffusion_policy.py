@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from ms_graspcorrect.baselines.demos import load_demos, record_demos
-from ms_graspcorrect.baselines.diffusion_policy import DiffusionPolicy, DPConfig, train
+from ms_graspcorrect.baselines.diffusion_policy import DiffusionPolicy, DPConfig, _arm_dims, subsample, train
 from ms_graspcorrect.baselines.policies import load_policy
 from ms_graspcorrect.correction import CorrectionConfig, GraspCorrect
 from ms_graspcorrect.envs import make_env
@@ -81,10 +81,37 @@ def test_the_policy_runs_under_the_hook_and_refuses_another_control_mode(trained
     policy = load_policy(f"dp:{out / 'trained' / 'dp.pt'}", env, TASK)
     hook = GraspCorrect(env, CorrectionConfig(route="oracle", compose_goal=False))
     row = run_episode(env, hook, policy, seed=7, max_steps=80)
-    assert "success" in row and "outcome" in row and len(policy.history) == SMALL.obs_horizon
+    assert "success" in row and "outcome" in row and len(policy.seen) == SMALL.obs_horizon
     other = make_env(TASK, control_mode="pd_ee_delta_pose")
     try:
         with pytest.raises(ValueError, match="--control-mode pd_joint_pos"):
             load_policy(f"dp:{out / 'trained' / 'dp.pt'}", other, TASK)
     finally:
         other.close()
+
+
+def test_held_actions_relative_joints_and_a_two_level_gripper(demos, tmp_path):
+    """action_repeat=2: trained on every 2nd step, each action held 2 steps, the history 2 steps
+    apart; the arm's targets are learnt relative to the joints now and come back absolute; the
+    gripper command is one of the demonstrations' two levels."""
+    _, path = demos
+    data = load_demos(path)
+    o, a = subsample(data["obs"][0], data["actions"][0], 2)
+    assert len(o) == len(a) + 1 and (a == data["actions"][0][1:2 * len(a):2]).all()
+    assert _arm_dims(data) == 7
+    shuffled = dict(data, obs=[x[:, ::-1] for x in data["obs"]])
+    with pytest.raises(ValueError, match="relative_arm=False"):
+        _arm_dims(shuffled)
+    train(path, tmp_path / "k2", replace(SMALL, steps=20, action_repeat=2, act_horizon=3), progress=False)
+    policy = DiffusionPolicy.load(tmp_path / "k2" / "dp.pt")
+    assert policy.arm == 7 and policy.stats["gripper_levels"].tolist() == [-1.0, 1.0]
+    obs = [torch.as_tensor(x[None]) for x in data["obs"][0][:12]]
+    acts = torch.cat([policy.act(x) for x in obs])
+    assert torch.equal(acts[0::2], acts[1::2])  # each held two steps
+    assert set(acts[:, -1].tolist()) <= {-1.0, 1.0}
+    history = torch.stack([obs[0], obs[0]], 1)
+    policy.reset(3)
+    chunk = policy.sample(history)
+    # the chunk comes back absolute: the net's relative arm targets plus the joints now
+    assert chunk.shape == (1, SMALL.pred_horizon, 8)
+    assert (chunk[0, :, :7] - history[0, -1, :7]).abs().max() <= (policy.stats["act_max"] - policy.stats["act_min"])[:7].max()

@@ -1,6 +1,6 @@
 """A tiny real pair dataset (4 InsertPeg-v1 pairs, simulator and renderer), made once per session
-the way a sharded, interrupted run makes it: shard 0 of 2 is interrupted after one seed and
-resumed, then shard 1 of 2 runs."""
+the way an interrupted, resumed and extended run makes it: seeds 0 and 2 are interrupted after one
+seed and resumed, then all four are asked for (two new), then asked for again (none new)."""
 
 from __future__ import annotations
 
@@ -20,10 +20,10 @@ def pair_root(tmp_path_factory, state_env):
     root = tmp_path_factory.mktemp("pairs")
     env = state_env(TASK)
     log = {}
-    log["interrupted"] = pairs.generate(TASK, root, SEEDS, shard=0, num_shards=2, chunk_size=1, limit=1, progress=False, env=env)
-    log["resumed"] = pairs.generate(TASK, root, SEEDS, shard=0, num_shards=2, chunk_size=1, progress=False, env=env)
-    log["shard1"] = pairs.generate(TASK, root, SEEDS, shard=1, num_shards=2, chunk_size=2, progress=False, env=env)
-    log["rerun"] = pairs.generate(TASK, root, SEEDS, shard=1, num_shards=2, chunk_size=2, progress=False, env=env)
+    log["interrupted"] = pairs.generate(TASK, root, SEEDS[::2], chunk_size=1, limit=1, progress=False, env=env)
+    log["resumed"] = pairs.generate(TASK, root, SEEDS[::2], chunk_size=1, progress=False, env=env)
+    log["extended"] = pairs.generate(TASK, root, SEEDS, chunk_size=2, progress=False, env=env)
+    log["rerun"] = pairs.generate(TASK, root, SEEDS, chunk_size=2, progress=False, env=env)
     return root, log
 
 

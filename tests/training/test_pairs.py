@@ -1,4 +1,4 @@
-"""Pair files: sharded, interrupted and resumed generation; the stored fields; clear errors."""
+"""Pair files: interrupted, resumed and extended generation; the stored fields; clear errors."""
 
 from __future__ import annotations
 
@@ -15,17 +15,9 @@ from ms_graspcorrect.training.data import PairDataset
 from .conftest import TASK
 
 
-def test_shard_seeds_partition():
-    seeds = list(range(11))
-    parts = [pairs.shard_seeds(seeds, k, 3) for k in range(3)]
-    assert sorted(sum(parts, [])) == seeds
-    with pytest.raises(ValueError):
-        pairs.shard_seeds(seeds, 3, 3)
-
-
-def test_sharded_interrupted_generation_has_every_seed_once(pair_root):
+def test_interrupted_generation_has_every_seed_once(pair_root):
     root, log = pair_root
-    assert (log["interrupted"].pairs, log["resumed"].pairs, log["shard1"].pairs, log["rerun"].pairs) == (1, 1, 2, 0)
+    assert (log["interrupted"].pairs, log["resumed"].pairs, log["extended"].pairs, log["rerun"].pairs) == (1, 1, 2, 0)
     task_dir = root / TASK
     stored = []
     for h5 in pairs.chunk_paths(task_dir):
