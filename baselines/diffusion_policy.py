@@ -6,6 +6,11 @@ chunk of ``pred_horizon`` (16) actions out by denoising, the first ``act_horizon
 prediction) for training, ``DDIMScheduler`` on the same betas for sampling in a few steps, and
 ``EMAModel`` for the weights it samples with; the network is :class:`~.unet1d.ConditionalUnet1D`.
 
+Three options beyond Chi et al.'s (:class:`DPConfig`; docs/diffusion_policy.md measures them):
+``action_repeat`` k learns from every k-th step and holds each action k steps; ``relative_arm``
+learns ``pd_joint_pos`` arm targets relative to the joints observed now; ``binary_gripper`` snaps
+the gripper command to the demonstrations' two levels.
+
 Demonstrations are ManiSkill trajectory files (``.h5`` + ``.json``: ``obs`` and ``actions`` per
 ``traj_i``), such as :mod:`.demos` writes or a user's own; the actions are in the file's control
 mode (convert with ``replay_trajectory -c pd_joint_delta_pos``), and the policy refuses an env in
@@ -55,16 +60,12 @@ class DPConfig:
     ema_power: float = 0.75
     holdout: float = 0.1
     seed: int = 0
-    # pd_joint_pos only: the chunk's arm joint targets are learnt relative to the joint positions
-    # observed now (the first 7 state features), so the [-1, 1] range spans a motion, not the
-    # whole workspace
-    relative_arm: bool = True
-    action_repeat: int = 1  # learn from every k-th step; each action is held for k env steps
-    binary_gripper: bool = True  # snap the gripper command to the demonstrations' two levels
-
-
-# what a checkpoint written before these fields existed was trained with
-_LEGACY = dict(relative_arm=False, action_repeat=1, binary_gripper=False)
+    # Off by default, so a checkpoint written before they existed loads as it was trained.
+    # pd_joint_pos only: learn the chunk's arm joint targets relative to the joint positions
+    # observed now (the first 7 state features)
+    relative_arm: bool = False
+    action_repeat: int = 1  # learn from every k-th step; each action is held for k env steps (absolute targets only)
+    binary_gripper: bool = False  # snap the gripper command to the demonstrations' two levels
 
 
 def subsample(obs: np.ndarray, actions: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -112,13 +113,14 @@ def _schedulers(cfg: DPConfig):
 
 class DiffusionPolicy:
     """``reset(seed)`` after ``env.reset``, then ``act(obs) -> (B, act_dim)``. Keeps the last
-    ``obs_horizon`` observations and a queue of planned actions; when the env has advanced without
+    ``(obs_horizon - 1) * action_repeat + 1`` observations (its history is every
+    ``action_repeat``-th of them) and a queue of planned actions; when the env has advanced without
     it (the hook drove the arm), the history and the queue are dropped, so it never acts on frames
     it did not see in order."""
 
     def __init__(self, net: ConditionalUnet1D, ck: dict, env=None):
         self.net, self.ck, self.env = net.eval(), ck, env
-        self.cfg = DPConfig(**{**_LEGACY, **ck["config"], "down_dims": tuple(ck["config"]["down_dims"])})
+        self.cfg = DPConfig(**{**ck["config"], "down_dims": tuple(ck["config"]["down_dims"])})
         self.arm = ck.get("arm_dims", 0) if self.cfg.relative_arm else 0
         self.stats = ck["stats"]
         _, self.sampler = _schedulers(self.cfg)
@@ -254,6 +256,9 @@ def train(demos: str | Path, out: str | Path, cfg: DPConfig = DPConfig(), resume
     n_test = int(round(cfg.holdout * n)) if n >= 4 else 0
     test, fit = sorted(order[:n_test].tolist()), sorted(order[n_test:].tolist())
     arm = _arm_dims(data) if cfg.relative_arm else 0
+    if cfg.action_repeat > 1 and "delta" in data["control_mode"]:
+        raise ValueError(f"action_repeat={cfg.action_repeat} holds absolute targets; {data['control_mode']} actions are "
+                         "deltas (train on the pd_joint_pos file, or with action_repeat=1)")
     trajs = [subsample(o, a, cfg.action_repeat) for o, a in zip(data["obs"], data["actions"])]
     raw = {"obs": [trajs[i][0] for i in fit], "actions": [trajs[i][1] for i in fit]}
     obs_dim, act_dim = data["obs"][0].shape[1], data["actions"][0].shape[1]
@@ -338,13 +343,15 @@ def main(argv=None) -> None:
     ap.add_argument("--action-repeat", type=int, default=DPConfig.action_repeat,
                     help="learn from every k-th step and hold each action k steps")
     ap.add_argument("--act-horizon", type=int, default=DPConfig.act_horizon, help="actions executed per chunk")
-    ap.add_argument("--absolute-arm", action="store_true",
-                    help="pd_joint_pos: learn absolute joint targets, not targets relative to the joints now")
+    ap.add_argument("--relative-arm", action="store_true",
+                    help="pd_joint_pos: learn the arm targets relative to the joints now, not absolute")
+    ap.add_argument("--binary-gripper", action="store_true",
+                    help="snap the gripper command to the demonstrations' two levels at act time")
     ap.add_argument("--until", type=int, default=None, help="stop at this step (go on later with --resume)")
     args = ap.parse_args(argv)
     report = train(args.demos, args.out, replace(
         DPConfig(), steps=args.steps, batch=args.batch, action_repeat=args.action_repeat,
-        act_horizon=args.act_horizon, relative_arm=not args.absolute_arm), args.resume,
+        act_horizon=args.act_horizon, relative_arm=args.relative_arm, binary_gripper=args.binary_gripper), args.resume,
                    args.save_every, args.until)
     print(json.dumps(report, indent=1) if report else f"stopped at step {args.until}; --resume goes on")
 

@@ -9,7 +9,7 @@ cores to a cluster.
 hooks and policies; or the expert's or the pairs' runner) for as long as the run lasts. The
 scheduling is by *cell* (for the evaluation one (task, policy, condition, seed set)): an idle worker takes the next episode of its cell, or the next cell when
 its own is done, so it keeps its env and warm renderer across a cell's episodes and moves to
-another task only between cells; when no cell is left, it takes half of the episodes left in the
+another task only between cells; when no cell is left, it takes half of the jobs left in the
 largest cell another worker holds, so that no worker idles while another has a queue. Each
 job is one actor call, and its result comes back to the driver as soon as it is done. The driver
 alone writes the results (``episodes.jsonl``, the pair chunks), so resume works exactly as in the
@@ -18,8 +18,8 @@ serial path.
 If a worker dies (killed, out of memory, its node lost: ``RayActorError`` or
 ``OutOfMemoryError``), Ray restarts the actor (``max_restarts=-1``: a new process, which builds
 its env again on its next call) and does not retry the call itself (``max_task_retries=0``). The
-driver resubmits the lost episode, at most ``attempts`` times in all (calls refused while the
-actor restarts are asked again every second, up to ``restart_wait_s`` times). Only the episode in
+driver resubmits the lost job, at most ``attempts`` times in all (calls refused while the
+actor restarts are asked again every second, up to ``restart_wait_s`` times). Only the job in
 flight is lost, and it has no row yet, so nothing is duplicated. An error raised *inside* an episode (a bug, a bad checkpoint) is not retried: it
 stops the run, as it would in the serial path.
 

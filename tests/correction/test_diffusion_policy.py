@@ -3,6 +3,8 @@ runs under the hook."""
 
 from __future__ import annotations
 
+import json
+import shutil
 from dataclasses import replace
 
 import pytest
@@ -81,7 +83,7 @@ def test_the_policy_runs_under_the_hook_and_refuses_another_control_mode(trained
     policy = load_policy(f"dp:{out / 'trained' / 'dp.pt'}", env, TASK)
     hook = GraspCorrect(env, CorrectionConfig(route="oracle", compose_goal=False))
     row = run_episode(env, hook, policy, seed=7, max_steps=80)
-    assert "success" in row and "outcome" in row and len(policy.seen) == SMALL.obs_horizon
+    assert "success" in row and "outcome" in row and 1 <= len(policy.seen) <= policy.seen.maxlen == SMALL.obs_horizon
     other = make_env(TASK, control_mode="pd_ee_delta_pose")
     try:
         with pytest.raises(ValueError, match="--control-mode pd_joint_pos"):
@@ -102,7 +104,16 @@ def test_held_actions_relative_joints_and_a_two_level_gripper(demos, tmp_path):
     shuffled = dict(data, obs=[x[:, ::-1] for x in data["obs"]])
     with pytest.raises(ValueError, match="relative_arm=False"):
         _arm_dims(shuffled)
-    train(path, tmp_path / "k2", replace(SMALL, steps=20, action_repeat=2, act_horizon=3), progress=False)
+    k2 = replace(SMALL, steps=20, action_repeat=2, act_horizon=3, relative_arm=True, binary_gripper=True)
+    train(path, tmp_path / "k2", k2, progress=False)
+    delta = tmp_path / "delta" / path.name  # the same file, said to hold pd_joint_delta_pos actions
+    delta.parent.mkdir()
+    shutil.copy(path, delta)
+    meta = json.loads(path.with_suffix(".json").read_text())
+    meta["env_info"]["env_kwargs"]["control_mode"] = "pd_joint_delta_pos"
+    delta.with_suffix(".json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="deltas"):
+        train(delta, tmp_path / "k2_delta", k2, progress=False)
     policy = DiffusionPolicy.load(tmp_path / "k2" / "dp.pt")
     assert policy.arm == 7 and policy.stats["gripper_levels"].tolist() == [-1.0, 1.0]
     obs = [torch.as_tensor(x[None]) for x in data["obs"][0][:12]]
