@@ -121,7 +121,7 @@ class DiffusionPolicy:
     def __init__(self, net: ConditionalUnet1D, ck: dict, env=None):
         self.net, self.ck, self.env = net.eval(), ck, env
         self.cfg = DPConfig(**{**ck["config"], "down_dims": tuple(ck["config"]["down_dims"])})
-        self.arm = ck.get("arm_dims", 0) if self.cfg.relative_arm else 0
+        self.arm = ck.get("arm_dims", 0)  # 0 unless trained with relative_arm (and before the field existed)
         self.stats = ck["stats"]
         _, self.sampler = _schedulers(self.cfg)
         self.generator = torch.Generator().manual_seed(self.cfg.seed)

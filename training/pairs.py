@@ -161,8 +161,8 @@ def _put_frame(arrays: dict, prefix: str, frame) -> None:
 class PairRunner:
     """Generates the pairs of one block of seeds at a time, keeping an env and its two experts
     per task: a job is ``(task, seeds)``, its result ``(pairs, skips, seconds, robot link
-    segmentation ids)``. ``env``: an env of
-    the (one) task to use instead of making one (left open)."""
+    segmentation ids)``. ``env``: an env of the (one) task to use instead of making one (left
+    open); ``progress``: a bar updated per seed."""
 
     def __init__(self, noise, noise_seed: int = 0, env=None, progress=None):
         self.noise, self.noise_seed, self.given, self.progress = noise, noise_seed, env, progress

@@ -45,11 +45,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from ms_graspcorrect.correction import CorrectionConfig, GraspCorrect
 from ms_graspcorrect.detection.detector import GraspDetector
 from ms_graspcorrect.envs import MAX_STEPS, check_task, episode_steps, make_env
+from ms_graspcorrect.evaluation.distributed import run_jobs
 from ms_graspcorrect.jsonl import append_row, open_append, read_results
 
 CONDITIONS = ("without", "with", "oracle")
@@ -227,20 +227,10 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
             append_row(f, dict(task=task, policy=pol, condition=cond, seed_set=s, episode=i, mode=mode,
                                run=hashes[(task, pol, cond)], **row))
 
-        if ray is not None:
-            from ms_graspcorrect.evaluation.distributed import run_on_ray
-
-            # Workers may run elsewhere: the folders as this process sees them.
+        if ray is not None:  # workers may run elsewhere: the folders as this process sees them
             settings.update(policy_dir=str(Path(policy_dir).resolve()),
                             checkpoint=None if checkpoint is None else str(Path(checkpoint).resolve()))
-            run_on_ray(todo, functools.partial(EpisodeRunner, **settings), write, progress=progress, **ray)
-        else:
-            runner = EpisodeRunner(**settings)
-            try:
-                for job in tqdm(todo, desc="episodes", disable=not progress):
-                    write(job, runner.run(job))
-            finally:
-                runner.close()
+        run_jobs(todo, functools.partial(EpisodeRunner, **settings), write, ray, progress)
     # Rows of other runs sharing the file (more episodes, other tasks, another identity) stay out;
     # one row per job (two runs that raced on one folder may have written a twin).
     rows, wanted = {}, set(wanted)

@@ -78,6 +78,21 @@ def start_ray(address: str | None = None, workers: int | None = None) -> int:
     return int(ray.cluster_resources().get("CPU", 1))
 
 
+def run_jobs(todo: list, make_runner: Callable, write: Callable, ray: dict | None = None, progress: bool = True,
+             cell: Callable = evaluation_cell, unit: str = "episodes") -> None:
+    """Run ``todo`` in this process on one ``make_runner()`` when ``ray`` is None, else on Ray
+    workers (:func:`run_on_ray`, with ``ray`` its options), calling ``write(job, result)`` here as
+    each result arrives: the one place the evaluations choose between the two."""
+    if ray is not None:
+        return run_on_ray(todo, make_runner, write, progress=progress, cell=cell, unit=unit, **ray)
+    runner = make_runner()
+    try:
+        for job in tqdm(todo, desc=unit, disable=not progress):
+            write(job, runner.run(job))
+    finally:
+        runner.close()
+
+
 def run_on_ray(todo: list, make_runner: Callable, write: Callable, address: str | None = None,
                workers: int | None = None, attempts: int = 3, restart_wait_s: int = 120, progress: bool = True,
                cell: Callable = evaluation_cell, unit: str = "episodes") -> None:

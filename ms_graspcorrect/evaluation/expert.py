@@ -14,10 +14,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
 from ms_graspcorrect.envs import make_env
+from ms_graspcorrect.evaluation.distributed import run_jobs
 from ms_graspcorrect.jsonl import append_row, open_append, read_results
 
 
@@ -87,18 +87,8 @@ def run(jobs_: Sequence[Job], out_dir: Path, progress: bool = True, fresh_scene:
     done = {f"{r['task']}|{r['noise_scale']:g}|{r['seed']}" for r in previous}
     todo = [j for j in jobs_ if j.key not in done]
     with open_append(path) as f:
-        if ray is not None:
-            from ms_graspcorrect.evaluation.distributed import run_on_ray
-
-            run_on_ray(todo, functools.partial(ExpertRunner, fresh_scene), lambda job, row: append_row(f, row),
-                       progress=progress, cell=lambda job: (job.task, job.noise_scale), unit="expert episodes", **ray)
-        else:
-            runner = ExpertRunner(fresh_scene)
-            try:
-                for job in tqdm(todo, desc="expert episodes", disable=not progress, unit="ep"):
-                    append_row(f, runner.run(job))
-            finally:
-                runner.close()
+        run_jobs(todo, functools.partial(ExpertRunner, fresh_scene), lambda job, row: append_row(f, row), ray,
+                 progress, cell=lambda job: (job.task, job.noise_scale), unit="expert episodes")
     return read_results(path)
 
 
