@@ -21,6 +21,9 @@ class GraspSpec(Protocol):
     @property
     def target_actor_pose(self) -> Pose: ...
 
+    @property
+    def target_actor(self): ...  # the actor to grasp (its ``per_scene_id`` is its segmentation id)
+
     def reference_grasp(self) -> Pose: ...
 
     def placement_waypoints(self) -> list[Pose]: ...
@@ -38,6 +41,10 @@ class StackCubeSpec:
 
     def __init__(self, env):
         self.env = env
+
+    @property
+    def target_actor(self):
+        return self.env.cubeA
 
     @property
     def target_actor_pose(self) -> Pose:
@@ -66,6 +73,10 @@ class PegInsertionSideSpec:
 
     def __init__(self, env):
         self.env = env
+
+    @property
+    def target_actor(self):
+        return self.env.peg
 
     @property
     def target_actor_pose(self) -> Pose:
@@ -104,6 +115,10 @@ class PickCubeSpec:
         self.env = env
 
     @property
+    def target_actor(self):
+        return self.env.cube
+
+    @property
     def target_actor_pose(self) -> Pose:
         return self.env.cube.pose
 
@@ -123,6 +138,10 @@ class PlugChargerSpec:
 
     def __init__(self, env):
         self.env = env
+
+    @property
+    def target_actor(self):
+        return self.env.charger
 
     @property
     def target_actor_pose(self) -> Pose:
@@ -171,3 +190,11 @@ def grasp_spec(env) -> GraspSpec:
             f"No grasp spec for {env_id!r}. Supported: this package's tasks and {sorted(STOCK_SPECS)}."
         )
     return STOCK_SPECS[env_id](env)
+
+
+def target_segmentation_id(env) -> torch.Tensor:
+    """(B,) segmentation id of the object to grasp in each sub-scene of an (unwrapped) env: the
+    task's own for this package's tasks, the spec's target actor's for stock tasks."""
+    if isinstance(env, GraspTaskEnv):
+        return env.target_segmentation_id
+    return grasp_spec(env).target_actor.per_scene_id

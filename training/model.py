@@ -1,5 +1,5 @@
 """The GCBC policy: a ResNet with GroupNorm over the stacked current and goal images, a Swish MLP
-that predicts the DDPM noise of the corrected pose, the noise schedule and the samplers.
+that predicts the DDPM noise of the corrected pose, and the noise schedule and samplers (diffusers').
 
 The diffused variable is 7-d (position + quaternion) in the :class:`ActionNormalizer`'s
 standardised units; the model is conditioned on the image features, the standardised current
@@ -154,71 +154,50 @@ class ResNetGN(nn.Module):
 
 
 # ------------------------------------------------------------------------------ diffusion
-class NoiseSchedule(nn.Module):
-    """DDPM forward process and the DDPM / DDIM reverse steps for an eps-predicting model."""
+class NoiseSchedule:
+    """The forward process and the samplers, on diffusers' schedulers (as ManiSkill's and LeRobot's
+    diffusion baselines): ``DDPMScheduler`` for training and the full ancestral chain,
+    ``DDIMScheduler`` on the same betas (eta = 0, "trailing" spacing, so its first step is the
+    last training step) for the cheap sampler and for ``deterministic`` sampling. Epsilon
+    prediction; the predicted clean sample is clipped to ``clip_sample`` standardised units.
+
+    Holds no weights (checkpoints carry none of it): it is rebuilt from the config.
+    """
 
     def __init__(self, config: DiffusionConfig):
-        super().__init__()
-        self.config = config
-        t = config.train_steps
-        if config.schedule == "squaredcos_cap_v2":
-            f = lambda s: math.cos((s / t + 0.008) / 1.008 * math.pi / 2) ** 2  # noqa: E731
-            betas = torch.tensor([min(1 - f(i + 1) / f(i), 0.999) for i in range(t)], dtype=torch.float64)
-        elif config.schedule == "linear":
-            betas = torch.linspace(1e-4 * 1000 / t, 0.02 * 1000 / t, t, dtype=torch.float64)
-        else:
+        from diffusers import DDIMScheduler, DDPMScheduler
+
+        if config.schedule not in ("squaredcos_cap_v2", "linear"):
             raise ValueError(f"schedule must be 'squaredcos_cap_v2' or 'linear'; got {config.schedule!r}")
-        alphas_cumprod = torch.cumprod(1 - betas, 0)
-        self.register_buffer("betas", betas.float(), persistent=False)
-        self.register_buffer("alphas_cumprod", alphas_cumprod.float(), persistent=False)
+        if config.inference not in ("ddpm", "ddim"):
+            raise ValueError(f"inference must be 'ddpm' or 'ddim'; got {config.inference!r}")
+        t = config.train_steps
+        kw = dict(num_train_timesteps=t, beta_schedule=config.schedule, prediction_type="epsilon",
+                  clip_sample=config.clip_sample > 0, clip_sample_range=max(config.clip_sample, 1e-6),
+                  beta_start=1e-4 * 1000 / t, beta_end=0.02 * 1000 / t)  # linear: DDPM's, scaled to t steps
+        self.config = config
+        self.ddpm = DDPMScheduler(**kw, variance_type="fixed_small")
+        self.ddim = DDIMScheduler(**kw, set_alpha_to_one=True, timestep_spacing="trailing")
 
     def add_noise(self, x0, eps, s):
-        ab = self.alphas_cumprod[s][:, None]
-        return ab.sqrt() * x0 + (1 - ab).sqrt() * eps
-
-    def _x0(self, x, eps, ab):
-        x0 = (x - (1 - ab).sqrt() * eps) / ab.sqrt()
-        c = self.config.clip_sample
-        return x0.clamp(-c, c) if c > 0 else x0
+        return self.ddpm.add_noise(x0, eps, s)
 
     @torch.no_grad()
     def sample(self, eps_fn, x, generator=None, deterministic: bool = False):
         """Run the reverse chain from ``x`` (x_T). ``eps_fn(x, s_tensor) -> eps``.
 
-        ``deterministic``: DDPM adds no noise in its steps (the posterior mean); DDIM is
-        always deterministic (eta = 0).
+        ``inference = "ddpm"``: the ``train_steps``-step ancestral chain; ``"ddim"``: DDIM in
+        ``inference_steps``. ``deterministic``: DDIM (no noise added) in the configured number of
+        steps (``train_steps`` for "ddpm").
         """
         cfg = self.config
-        if cfg.inference == "ddpm":
-            for s in range(cfg.train_steps - 1, -1, -1):
-                st = torch.full((x.shape[0],), s, dtype=torch.long, device=x.device)
-                eps = eps_fn(x, st)
-                ab = self.alphas_cumprod[s]
-                ab_prev = self.alphas_cumprod[s - 1] if s > 0 else torch.ones((), device=x.device)
-                beta = self.betas[s]
-                x0 = self._x0(x, eps, ab)
-                mean = (ab_prev.sqrt() * beta / (1 - ab)) * x0 + ((1 - beta).sqrt() * (1 - ab_prev) / (1 - ab)) * x
-                if s > 0 and not deterministic:
-                    var = beta * (1 - ab_prev) / (1 - ab)
-                    noise = torch.randn(x.shape, generator=generator, device=x.device, dtype=x.dtype)
-                    x = mean + var.clamp(min=1e-20).sqrt() * noise
-                else:
-                    x = mean
-            return x
-        if cfg.inference == "ddim":
-            steps = torch.linspace(cfg.train_steps - 1, 0, cfg.inference_steps).round().long().tolist()
-            for i, s in enumerate(steps):
-                st = torch.full((x.shape[0],), s, dtype=torch.long, device=x.device)
-                eps = eps_fn(x, st)
-                ab = self.alphas_cumprod[s]
-                x0 = self._x0(x, eps, ab)
-                if i + 1 == len(steps):
-                    return x0
-                ab_prev = self.alphas_cumprod[steps[i + 1]]
-                eps = (x - ab.sqrt() * x0) / (1 - ab).sqrt()
-                x = ab_prev.sqrt() * x0 + (1 - ab_prev).sqrt() * eps
-            return x
-        raise ValueError(f"inference must be 'ddpm' or 'ddim'; got {cfg.inference!r}")
+        ddim = deterministic or cfg.inference == "ddim"
+        sched = self.ddim if ddim else self.ddpm
+        sched.set_timesteps(cfg.inference_steps if cfg.inference == "ddim" else cfg.train_steps)
+        for s in sched.timesteps.tolist():
+            eps = eps_fn(x, torch.full((x.shape[0],), s, dtype=torch.long, device=x.device))
+            x = sched.step(eps, s, x, generator=generator).prev_sample
+        return x
 
 
 def timestep_embedding(s: torch.Tensor, dim: int) -> torch.Tensor:

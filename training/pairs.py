@@ -130,6 +130,7 @@ class GenerationStats:
 
 def generate_pair(env, noisy_expert, clean_expert, seed: int) -> Pair | dict:
     """The pair of ``seed``, or ``{"seed", "reason"}`` when an expert's IK failed."""
+    from ms_graspcorrect.baselines.stock_tasks import target_segmentation_id
     from ms_graspcorrect.grasp_moment import close_and_read_pads, run_to_grasp
 
     noisy = run_to_grasp(env, noisy_expert, seed, pre_frame=True)
@@ -149,8 +150,17 @@ def generate_pair(env, noisy_expert, clean_expert, seed: int) -> Pair | dict:
         arrays[f"{prefix}/grasp_step"] = np.int32(gm.grasp_step)
     _put_frame(arrays, "noisy/pre", noisy.pre_frame)
     arrays["clean/contacts"] = contacts.astype(np.float32)
-    arrays["target_segmentation_id"] = np.int32(env.unwrapped.target_segmentation_id[0])
-    return Pair(seed, arrays, env.unwrapped.task_description[0])
+    arrays["target_segmentation_id"] = np.int32(target_segmentation_id(env.unwrapped)[0])
+    return Pair(seed, arrays, task_description(env.unwrapped))
+
+
+def task_description(u) -> str:
+    """The instruction of sub-scene 0: the task's own, or the stock task's fixed one."""
+    from ms_graspcorrect.correction.target import STOCK_DESCRIPTIONS, task_id
+
+    if hasattr(u, "task_description"):
+        return u.task_description[0]
+    return STOCK_DESCRIPTIONS[task_id(u)]
 
 
 def _put_frame(arrays: dict, prefix: str, frame) -> None:

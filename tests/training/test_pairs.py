@@ -49,6 +49,20 @@ def test_pair_fields_for_goal_stage(pair_root):
     assert "noisy/pre/*" in side["fields"] and side["versions"]["mani_skill"]
 
 
+def test_stock_task_pair_names_its_target(tmp_path):
+    """A stock task has no target id of its own: the spec's actor (the peg) is the target."""
+    from ms_graspcorrect.correction import STOCK_DESCRIPTIONS
+
+    st = pairs.generate("PegInsertionSide-v1", tmp_path, [0], chunk_size=1, progress=False)
+    assert st.pairs == 1
+    d = pairs.read_chunk(pairs.chunk_paths(tmp_path / "PegInsertionSide-v1")[0])
+    target = int(d["target_segmentation_id"][0])
+    assert target not in d["robot_segmentation_ids"]
+    seg = d["clean/segmentation"][0]
+    assert (seg == target).mean() > 0.01  # the peg fills part of the clean grasp view
+    assert d["task_description"][0].decode() == STOCK_DESCRIPTIONS["PegInsertionSide-v1"]
+
+
 def test_other_noise_is_refused(pair_root):
     from ms_graspcorrect.baselines import GraspNoise
 
