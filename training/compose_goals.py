@@ -75,8 +75,13 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", type=Path, required=True)
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--max-contact-distance", type=float, default=GoalConfig.max_contact_distance,
+                    help="refuse a goal whose reference contact is further than this (m) from every object point "
+                         "seen; the pairs' contacts are the clean expert's, so a larger bound (0.05) keeps goals "
+                         "whose contact the fingers hide (PegInsertionSide-v1: 77 of 198 at 0.02, 198 at 0.05)")
     args = ap.parse_args(argv)
-    for task, path in compose_all(args.data, args.out).items():
+    config = GoalConfig(max_contact_distance=args.max_contact_distance)
+    for task, path in compose_all(args.data, args.out, config).items():
         with h5py.File(path, "r") as f:
             print(f"{task}: {int(f['ok'][()].sum())}/{len(f['ok'])} goals composed -> {path}")
 

@@ -77,6 +77,9 @@ class TrainConfig:
     """Weight of the position-noise term of the loss (the paper's lambda)."""
     lr: float = 5e-4
     warmup_steps: int = 2000
+    lr_schedule: str = "constant"
+    """After the linear warm-up: 'constant' (the paper) or 'cosine' (decay to 0 at ``steps``,
+    diffusers' ``get_cosine_schedule_with_warmup``, as Diffusion Policy trains)."""
     batch_size: int = 256
     steps: int = 20000
     weight_decay: float = 0.0

@@ -9,7 +9,8 @@ Metrics, each against the clean expert's action a*:
   std of (a - a*) (``ActionNormalizer.error_scale``), so "before" is ~7 (one unit of variance
   per dimension) by construction and the 1.52 threshold is only loosely comparable.
 
-"before" is the executed noisy action a, "after" the policy's a^o.
+"before" is the executed noisy action a, "after" the policy's a^o, and (when given) "geometric" the
+geometric route's pose from the detector's contacts (:mod:`.geometric_baseline`).
 """
 
 from __future__ import annotations
@@ -42,28 +43,36 @@ def predict(policy: GCBCModel, data: PairDataset, batch_size: int = 64, num_samp
     return torch.cat(out)
 
 
-def metrics(pred: torch.Tensor, current: torch.Tensor, target: torch.Tensor, scale: torch.Tensor) -> dict:
-    """Per-pair arrays of the metrics before (current vs target) and after (pred vs target)."""
+def metrics(pred: torch.Tensor, current: torch.Tensor, target: torch.Tensor, scale: torch.Tensor,
+            geometric: torch.Tensor | None = None) -> dict:
+    """Per-pair arrays of the metrics before (current vs target), after (pred vs target) and, when
+    given, of the geometric route."""
     res = {}
-    for name, a in (("before", current), ("after", pred)):
+    for name, a in (("before", current), ("after", pred), ("geometric", geometric)):
+        if a is None:
+            continue
         pos, rot = geometry.pose_errors(a, target)
         res[name] = dict(pos_mm=(pos * 1000).numpy(), rot_deg=rot.numpy(),
                          sqdist=geometry.squared_distance(a, target, scale).numpy())
     return res
 
 
-def summarize(data: PairDataset, pred: torch.Tensor, scale: torch.Tensor) -> dict:
-    """{task: {n, before/after means, reductions, share within threshold}} plus "all"."""
+def summarize(data: PairDataset, pred: torch.Tensor, scale: torch.Tensor, geometric: torch.Tensor | None = None) -> dict:
+    """{task: {n, before/after (/geometric) means, reductions, share within threshold}} plus "all"."""
     out = {}
     groups = {t: np.flatnonzero(data.tasks == t) for t in sorted(set(data.tasks))}
     groups["all"] = np.arange(len(data))
     for task, idx in groups.items():
         t = torch.from_numpy(idx)
-        m = metrics(pred[t], data.current_action[t, :7], data.goal_action[t, :7], scale)
+        m = metrics(pred[t], data.current_action[t, :7], data.goal_action[t, :7], scale,
+                    None if geometric is None else geometric[t])
         row = {"n": int(len(idx))}
         for k in ("pos_mm", "rot_deg", "sqdist"):
             b, a = float(np.mean(m["before"][k])), float(np.mean(m["after"][k]))
             row[k] = dict(before=round(b, 4), after=round(a, 4), reduction=round(1 - a / b, 4) if b > 0 else None)
+            if "geometric" in m:
+                g = float(np.mean(m["geometric"][k]))
+                row[k].update(geometric=round(g, 4), geometric_reduction=round(1 - g / b, 4) if b > 0 else None)
         row["within_threshold"] = dict(before=round(float(np.mean(m["before"]["sqdist"] < THRESHOLD)), 4),
                                        after=round(float(np.mean(m["after"]["sqdist"] < THRESHOLD)), 4))
         out[task] = row
@@ -71,27 +80,33 @@ def summarize(data: PairDataset, pred: torch.Tensor, scale: torch.Tensor) -> dic
 
 
 def evaluate(policy: GCBCModel, data: PairDataset, num_samples: int = 8, seed: int = 0,
-             deterministic: bool = False) -> dict:
-    """Metrics of ``policy`` on ``data`` (pass the test split) and the inference time."""
+             deterministic: bool = False, geometric: torch.Tensor | None = None) -> dict:
+    """Metrics of ``policy`` on ``data`` (pass the test split) and the inference time;
+    ``geometric``: the geometric route's (N, 7) poses on the same pairs, scored alongside."""
     t0 = time.perf_counter()
     pred = predict(policy, data, num_samples=num_samples, seed=seed, deterministic=deterministic)
     seconds = time.perf_counter() - t0
-    res = summarize(data, pred, policy.normalizer.error_scale.cpu())
+    res = summarize(data, pred, policy.normalizer.error_scale.cpu(), geometric)
     return dict(tasks=res, num_samples=num_samples, deterministic=deterministic,
                 ms_per_correction=round(1000 * seconds / max(1, len(data)), 2),
                 test_seeds={t: sorted(int(s) for s in data.seeds[data.tasks == t]) for t in sorted(set(data.tasks))})
 
 
 def markdown(result: dict, title: str = "") -> str:
+    geo = any("geometric" in r["pos_mm"] for r in result["tasks"].values())
+    g_head = " | geometric | reduction" if geo else ""
+    head = [f"{name} | after | reduction{g_head}" for name in ("pos err before (mm)", "rot err before (deg)", "sq. dist before")]
+    cols = 2 + 3 * (5 if geo else 3) + 2
     lines = [f"### {title}" if title else "",
-             "| task | n | pos err before (mm) | after | reduction | rot err before (deg) | after | reduction "
-             "| sq. dist before | after | reduction | within 1.52 before | after |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| task | n | " + " | ".join(head) + " | within 1.52 before | after |",
+             "|" + "---|" * cols]
+    pct = lambda v: f"{100 * v:.0f}%" if v is not None else "-"  # noqa: E731
     for task, r in result["tasks"].items():
         cells = [task, str(r["n"])]
         for k in ("pos_mm", "rot_deg", "sqdist"):
-            red = r[k]["reduction"]
-            cells += [f"{r[k]['before']:.2f}", f"{r[k]['after']:.2f}", f"{100 * red:.0f}%" if red is not None else "-"]
+            cells += [f"{r[k]['before']:.2f}", f"{r[k]['after']:.2f}", pct(r[k]["reduction"])]
+            if geo:
+                cells += [f"{r[k]['geometric']:.2f}", pct(r[k]["geometric_reduction"])]
         cells += [f"{100 * r['within_threshold']['before']:.0f}%", f"{100 * r['within_threshold']['after']:.0f}%"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(line for line in lines if line is not None).strip() + "\n"

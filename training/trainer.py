@@ -49,6 +49,18 @@ class RunExists(FileExistsError):
 
 
 # ------------------------------------------------------------------------------ checkpoints
+def lr_scheduler(optimizer, config: TrainConfig):
+    """Linear warm-up over ``warmup_steps``, then ``config.lr_schedule``."""
+    warm = max(1, config.warmup_steps)
+    if config.lr_schedule == "constant":
+        return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda k: min(1.0, (k + 1) / warm))
+    if config.lr_schedule == "cosine":
+        from diffusers.optimization import get_cosine_schedule_with_warmup
+
+        return get_cosine_schedule_with_warmup(optimizer, warm, config.steps)
+    raise ValueError(f"lr_schedule must be 'constant' or 'cosine'; got {config.lr_schedule!r}")
+
+
 def save_checkpoint(path: Path, policy: GCBCModel, optimizer=None, scheduler=None, step: int = 0,
                     extra: dict | None = None) -> None:
     path = Path(path)
@@ -238,8 +250,7 @@ def train(config: TrainConfig, data: PairDataset | list, out: Path, resume: bool
     policy.normalizer.fit(train_set.current_action, train_set.goal_action)
     policy.to(device)
     optimizer = torch.optim.Adam(policy.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-    warm = max(1, config.warmup_steps)
-    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda k: min(1.0, (k + 1) / warm))
+    scheduler = lr_scheduler(optimizer, config)
     start = 0
     if resume and ckpt_path.exists():
         state = read_checkpoint(ckpt_path)

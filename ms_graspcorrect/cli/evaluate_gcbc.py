@@ -39,6 +39,9 @@ class Args:
     deterministic: bool = False
     """Start from x_T = 0 and add no noise (one chain)."""
     split: Literal["test", "train", "all"] = "test"
+    geometric: bool = False
+    """Also score the geometric route on the same pairs (the detector on each pair's o_t(g)-W; the
+    pose whose pads sit on its contacts): the comparison GCBC has to beat."""
     threads: int | None = None
 
 
@@ -57,8 +60,18 @@ def run(argv: list[str] | None = None) -> dict:
                             tasks=args.tasks)
     train, test = data.split(cfg.test_every)
     subset = {"test": test, "train": train, "all": data}[args.split]
-    result = ev.evaluate(policy, subset, num_samples=args.num_samples, deterministic=args.deterministic)
+    geometric, failed = None, []
+    if args.geometric:
+        from ms_graspcorrect.training.geometric_baseline import geometric_actions
+
+        keys = list(zip(subset.tasks.tolist(), subset.seeds.tolist()))
+        poses, failed = geometric_actions(list(args.data), set(keys))
+        geometric = torch.stack([torch.as_tensor(poses[k], dtype=torch.float32) for k in keys])
+    result = ev.evaluate(policy, subset, num_samples=args.num_samples, deterministic=args.deterministic,
+                         geometric=geometric)
     result.update(checkpoint=str(args.checkpoint), split=args.split, goal=data.goal)
+    if args.geometric:
+        result["geometric_detection_failed"] = [dict(task=t, seed=s, reason=r) for t, s, r in failed]
     table = ev.write(result, args.out, args.name, title=f"{args.name}: {args.split} split, goal={data.goal}")
     print(table)
     return result

@@ -42,6 +42,8 @@ class Args:
     """Override lambda, the weight of the position term of the loss (paper: 0.2)."""
     lr: float | None = None
     warmup_steps: int | None = None
+    lr_schedule: Literal["constant", "cosine"] | None = None
+    """After the warm-up: constant (the paper; the presets) or cosine decay to 0 at --steps."""
     goal: Literal["real", "composed"] = "real"
     """Goal images: the clean episode's frame, or the pairs' goal_composed dataset."""
     goal_files: tuple[Path, ...] = ()
@@ -70,7 +72,8 @@ class Args:
 
 def build_config(args: Args):
     cfg = PRESETS[args.preset]()
-    over = {k: getattr(args, k) for k in ("steps", "batch_size", "lam", "lr", "warmup_steps", "reverse_pairs", "seed")
+    over = {k: getattr(args, k) for k in ("steps", "batch_size", "lam", "lr", "warmup_steps", "lr_schedule",
+                                        "reverse_pairs", "seed")
             if getattr(args, k) is not None}
     cfg = replace(cfg, goal=args.goal, **over)
     if args.action is not None:

@@ -16,7 +16,8 @@ from ms_graspcorrect.training.config import from_dict, to_dict
 from ms_graspcorrect.training.data import PairDataset
 from ms_graspcorrect.training.evaluate import evaluate
 from ms_graspcorrect.training.trainer import load_policy, read_checkpoint, save_checkpoint, train
-from ms_graspcorrect.training.model import GCBCModel
+from ms_graspcorrect.training.config import replace
+from ms_graspcorrect.training.model import GCBCModel, NoiseSchedule
 
 from .conftest import tiny_config
 
@@ -45,6 +46,43 @@ def test_overfits_tiny_dataset(tiny_data, tmp_path):
     assert res["pos_mm"]["after"] < 0.5 * res["pos_mm"]["before"], res
     assert res["rot_deg"]["after"] < 0.5 * res["rot_deg"]["before"], res
     assert res["sqdist"]["after"] < 0.3 * res["sqdist"]["before"], res
+    # diffusers' samplers on the trained model: the DDPM chain (K = 4) and DDIM in 10 steps
+    policy = load_policy(tmp_path / "checkpoint.pt")
+    for inference in ("ddpm", "ddim"):
+        policy.schedule = NoiseSchedule(replace(cfg.diffusion, inference=inference))
+        r = evaluate(policy, tiny_data, num_samples=4)["tasks"]["all"]
+        assert r["sqdist"]["after"] < 0.3 * r["sqdist"]["before"], (inference, r)
+        assert r["pos_mm"]["after"] < 0.6 * r["pos_mm"]["before"], (inference, r)
+        assert r["rot_deg"]["after"] < 0.6 * r["rot_deg"]["before"], (inference, r)
+
+
+def test_geometric_route_scored_on_the_same_pairs(pair_root, tiny_data, tmp_path):
+    """evaluate_gcbc --geometric: the detector on each pair's o_t(g)-W, its pose in the base frame."""
+    from ms_graspcorrect.cli import evaluate_gcbc
+
+    root = pair_root[0]
+    train(tiny_config(steps=5), tiny_data, tmp_path / "run", progress=False)
+    res = evaluate_gcbc.run(["--checkpoint", str(tmp_path / "run" / "checkpoint.pt"), "--data", str(root),
+                             "--split", "all", "--geometric", "--out", str(tmp_path), "--name", "e"])
+    row = res["tasks"]["all"]
+    assert row["n"] == 4 and not res["geometric_detection_failed"]
+    # on this package's own task the detector grasps where the clean expert does: closer than the noisy grasp
+    assert row["pos_mm"]["geometric"] < row["pos_mm"]["before"], row
+    assert "geometric" in (tmp_path / "e.md").read_text()
+
+
+def test_cosine_lr_schedule_warms_up_and_decays_to_zero():
+    from ms_graspcorrect.training.trainer import lr_scheduler
+
+    cfg = tiny_config(lr=1.0, warmup_steps=10, steps=100, lr_schedule="cosine")
+    opt = torch.optim.SGD([torch.nn.Parameter(torch.zeros(1))], lr=cfg.lr)
+    sched, lrs = lr_scheduler(opt, cfg), []
+    for _ in range(cfg.steps):
+        lrs.append(sched.get_last_lr()[0])
+        opt.step(), sched.step()
+    assert lrs[0] == 0.0 and abs(lrs[10] - 1.0) < 1e-6 and lrs[-1] < 1e-3 and lrs[55] < lrs[30]
+    with pytest.raises(ValueError, match="lr_schedule"):
+        lr_scheduler(opt, tiny_config(lr_schedule="step"))
 
 
 def test_save_load_round_trip(tiny_data, tmp_path):
