@@ -2,7 +2,7 @@
 
 A run writes its identity into its folder the first time; a later run into the same folder (a
 resume, another process) must bring the same identity, so results made with other settings are
-never mixed or silently replaced. ``run.json`` holds ``{"identity": ..., "package_version": ...,
+never mixed or silently replaced. ``run.json`` holds ``{"identity": ..., "package_version": ..., "git_revision": ...,
 "created": ...}``; only ``identity`` is compared.
 """
 
@@ -27,6 +27,23 @@ class RunMismatch(ValueError):
 def describe(fields: list[tuple[str, object, object]]) -> str:
     """``name: was X, now Y; ...`` for :attr:`RunMismatch.fields`."""
     return "; ".join(f"{k}: was {a!r}, now {b!r}" for k, a, b in fields)
+
+
+def git_revision() -> str | None:
+    """The commit of the source tree this package runs from (with ``+dirty`` for uncommitted
+    changes), or ``None`` outside a git checkout (an installed wheel)."""
+    import subprocess
+
+    root = Path(__file__).resolve().parent.parent
+    try:
+        rev = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
+        if rev.returncode != 0:
+            return None
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return rev.stdout.strip() + ("+dirty" if dirty else "")
 
 
 def package_version() -> str:
@@ -114,7 +131,8 @@ def write_or_check(folder: Path | str, identity: dict, name: str = "run.json",
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / name
     identity = json.loads(json.dumps(identity))  # tuples -> lists, as they will read back
-    record = dict(identity=identity, package_version=package_version(), created=time.strftime("%Y-%m-%dT%H:%M:%S"))
+    record = dict(identity=identity, package_version=package_version(), git_revision=git_revision(),
+                  created=time.strftime("%Y-%m-%dT%H:%M:%S"))
     if not path.exists() and write_new(path, record, replace=False):
         return record
     try:

@@ -20,20 +20,30 @@ from .trainer import load_policy
 
 
 class GCBCPolicy:
-    """A :class:`GCBCModel` with its normaliser and config, taking and returning numpy arrays."""
+    """A :class:`GCBCModel` with its normaliser and config, taking and returning numpy arrays;
+    ``tasks``: those of its training pairs, as the checkpoint records them ([] if it does not)."""
 
-    def __init__(self, model: GCBCModel, device: str = "cpu", num_samples: int = 8):
+    def __init__(self, model: GCBCModel, device: str = "cpu", num_samples: int = 8, tasks: list[str] | None = None):
         self.model = model.to(device).eval()
         self.device = device
         self.num_samples = num_samples
+        self.tasks = list(tasks or [])
 
     @classmethod
     def load(cls, checkpoint: Path | str, device: str = "cpu", num_samples: int = 8) -> GCBCPolicy:
-        return cls(load_policy(checkpoint, device), device, num_samples)
+        return cls(load_policy(checkpoint, device), device, num_samples, cls._tasks_of(checkpoint))
 
     @property
     def config(self):
         return self.model.config
+
+    @classmethod
+    def _tasks_of(cls, checkpoint) -> list[str]:
+        from .trainer import read_checkpoint
+
+        extra = read_checkpoint(checkpoint).get("extra", {})
+        seeds = extra.get("train_seeds") or extra.get("provenance", {}).get("training_seeds") or {}
+        return sorted(seeds)
 
     def correct(self, current_rgb: np.ndarray, goal_rgb: np.ndarray, action: np.ndarray, seed: int | None = 0,
                 num_samples: int | None = None, deterministic: bool = False) -> np.ndarray:

@@ -4,7 +4,9 @@
 
 The noisy scripted expert runs the same scene twice: alone, and wrapped in the GraspCorrect hook
 (offline geometric detection, composed goal image, geometric action, IK execution). Needs no
-network, no API key and no weights. Writes:
+network, no API key and no weights. ``--route gcbc`` takes the action from the shipped GCBC
+checkpoint instead (``ms_graspcorrect/weights/gcbc_cpu.pt``; train one with
+ms-graspcorrect-train-gcbc and pass ``--checkpoint``). Writes:
 
 - ``before_after.png``: the pre-grasp frame, the policy's grasp o_t(g), the detection's last round,
   the goal image, the hand camera once the corrected jaws closed, and both episodes' last frames;
@@ -18,6 +20,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import tyro
@@ -41,6 +44,11 @@ class Args:
     """Scene seed; the grasp noise is drawn from it too."""
     out: Path = Path("results/demo")
     """Output folder."""
+    route: Literal["geometric", "gcbc"] = "geometric"
+    """The action route: the geometric one (no weights) or the GCBC policy (the shipped checkpoint
+    unless --checkpoint)."""
+    checkpoint: Path | None = None
+    """A GCBC checkpoint for --route gcbc (default: ms_graspcorrect/weights/gcbc_cpu.pt)."""
     vlm_base_url: str | None = None
     """An OpenAI-compatible chat endpoint for the detection stage; default: the offline selector."""
     vlm_model: str | None = None
@@ -71,6 +79,16 @@ def _episode(env, hook, seed: int):
     return bool(info["success"][0]), record, after, scene[0].cpu().numpy()
 
 
+def _warn_unseen_task(hook, task: str) -> None:
+    """A GCBC policy corrects the tasks it was trained on; say so when the demo's is not one."""
+    policy = getattr(hook.route, "policy", None)
+    if policy is None:
+        return
+    seen = policy.tasks
+    if seen and task not in seen:
+        print(f"note: the GCBC checkpoint was trained on {', '.join(seen)}, not {task}: expect a weaker correction")
+
+
 def run(argv: list[str] | None = None) -> dict:
     """The command with its result returned (for scripts and tests); ``main`` is the console entry."""
     args = tyro.cli(Args, args=argv)
@@ -78,9 +96,11 @@ def run(argv: list[str] | None = None) -> dict:
     args.out.mkdir(parents=True, exist_ok=True)
     env = make_env(args.task, render=True, max_episode_steps=episode_steps(args.task) + 100)
     ok_without, _, _, scene_without = _episode(env, None, args.seed)
+    checkpoint = None if args.checkpoint is None else str(args.checkpoint)
     hook = GraspCorrect(env, CorrectionConfig(log_dir=str(args.out / "log"), rerun_path=str(args.out / "correction.rrd"),
-                                              detect="always", keep_images=True),
+                                              detect="always", keep_images=True, route=args.route, checkpoint=checkpoint),
                        detector=GraspDetector(selector=selector))
+    _warn_unseen_task(hook, args.task)
     ok_with, record, after, scene_with = _episode(env, hook, args.seed)
     hook.close()
     env.close()

@@ -24,8 +24,9 @@ class CorrectionConfig:
         grasp_prior: the task's grasp prior (:mod:`.grasp_prior`): ``"auto"`` (default: the
             packaged prior of the env's task, if there is one), a JSON path, a ``GraspPrior`` or
             ``None`` (the stability model alone).
-        route: ``geometric`` (default; no weights), ``gcbc`` (needs ``checkpoint``) or ``oracle``.
-        checkpoint: GCBC checkpoint path for ``route="gcbc"``.
+        route: ``geometric`` (default; no weights), ``gcbc`` or ``oracle``.
+        checkpoint: GCBC checkpoint path for ``route="gcbc"`` (default: the shipped
+            ``ms_graspcorrect/weights/gcbc_cpu.pt``, docs/gcbc.md).
         grasp_depth: for the geometric route, ``contacts`` (default: the detector's depth) or
             ``policy`` (keep the policy's depth along the approach axis when within 1 cm of the
             contacts').

@@ -124,8 +124,9 @@ def make_route(name: str, checkpoint=None, depth: str = "contacts") -> ActionRou
     if name == "oracle":
         return OracleRoute()
     if name == "gcbc":
-        if checkpoint is None:
-            raise ValueError("route='gcbc' needs a checkpoint: the path of a GCBC checkpoint trained with "
-                             "ms-graspcorrect-train-gcbc (or use route='geometric', which needs no weights)")
+        if checkpoint is None:  # the shipped one (docs/gcbc.md)
+            from ms_graspcorrect.weights import default_gcbc_checkpoint
+
+            checkpoint = default_gcbc_checkpoint()
         return GCBCRoute(checkpoint)
     raise ValueError(f"unknown action route {name!r}; choose geometric, gcbc or oracle")

@@ -9,7 +9,8 @@ Conditions:
   execution, the best grasp a correction could pick);
 - ``with-<ablation>``: ``with`` with a detection ablation of the paper's Table 3
   (``no-guided-prompting``, ``no-object-aware-sampling``, ``pivot``);
-- ``with-gcbc``: ``with`` whose action comes from a GCBC checkpoint;
+- ``with-gcbc``: ``with`` whose action comes from a GCBC checkpoint; ``with-gcbc-no-prior``: the
+  same without the task's grasp prior (GCBC's training pairs are then its only task knowledge);
 - ``with-policy-depth``: ``with``, the grasp depth kept from the policy instead of the contacts;
 - ``with-no-prior``: ``with`` without the task's grasp prior (the stability model alone);
 - ``with-proposal``: the first round's hook, which always re-grasps where the detector proposes;
@@ -70,16 +71,17 @@ def condition_config(condition: str, checkpoint: str | None = None, log_dir: str
                 "with-grasp-frame-gate": dict(keep_from_grasp_frame=True), "with-restore": dict(pre_frame="restore")}
     if condition in variants:
         return replace(cfg, **variants[condition]), None
-    if condition == "with-gcbc":
+    if condition in ("with-gcbc", "with-gcbc-no-prior"):
         if checkpoint is None:
-            raise ValueError("condition 'with-gcbc' needs --checkpoint (a GCBC checkpoint)")
+            raise ValueError(f"condition {condition!r} needs --checkpoint (a GCBC checkpoint)")
         if not Path(checkpoint).is_file():
             raise FileNotFoundError(f"GCBC checkpoint not found: {checkpoint}")
-        return replace(cfg, route="gcbc", checkpoint=str(checkpoint)), None
+        cfg = replace(cfg, route="gcbc", checkpoint=str(checkpoint))
+        return (cfg if condition == "with-gcbc" else replace(cfg, grasp_prior=None)), None
     name = condition.removeprefix("with-")
     if condition.startswith("with-") and name in ABLATIONS:
         return cfg, ABLATIONS[name]
-    raise ValueError(f"unknown condition {condition!r}: use without, with, oracle, with-gcbc, with-policy-depth, "
+    raise ValueError(f"unknown condition {condition!r}: use without, with, oracle, with-gcbc, with-gcbc-no-prior, with-policy-depth, "
                      f"with-no-prior, with-proposal, with-minimal, with-grasp-frame-gate, with-restore or with-<{'|'.join(ABLATIONS)}>")
 
 
