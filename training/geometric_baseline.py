@@ -32,13 +32,31 @@ def _pose(m: np.ndarray) -> np.ndarray:
     return np.r_[m[:3, 3], q if q[0] >= 0 else -q]
 
 
+def detect_contacts(d: dict, k: int, detector) -> tuple[np.ndarray | None, str, np.ndarray]:
+    """The detector's contacts (2, 3) world on pair ``k`` of a chunk read with :data:`FIELDS`
+    (``None`` and the reason when it failed), and the robot base pose (4, 4) in the world."""
+    from ms_graspcorrect.correction.routes import pose_matrix
+    from ms_graspcorrect.detection.geometry import ObjectView
+
+    tcp, action = d["noisy/tcp_world"][k].astype(np.float64), d["noisy/action"][k].astype(np.float64)
+    base = tcp @ np.linalg.inv(pose_matrix(action[:3], action[3:7]))
+    seg = d["noisy/pre/segmentation"][k]
+    view = ObjectView(d["noisy/pre/rgb"][k], d["noisy/pre/depth"][k], seg == d["target_segmentation_id"][k],
+                      d["noisy/pre/intrinsic"][k].astype(np.float64), d["noisy/pre/extrinsic"][k].astype(np.float64))
+    desc = d["task_description"][k]
+    desc = desc.decode() if isinstance(desc, bytes) else str(desc)
+    det = detector.detect(view, desc, tcp[:3, 1], base[:3, 3], keep_images=False)
+    if not det.ok:
+        return None, str(det.reason), base
+    return np.array([det.left_world, det.right_world], dtype=np.float64), "", base
+
+
 def geometric_actions(paths: Iterable[Path | str], keys: set[tuple[str, int]], detector=None,
                       progress: bool = True) -> tuple[dict[tuple[str, int], np.ndarray], list[tuple[str, int, str]]]:
     """``{(task, seed): (7,) [p, q wxyz]}`` of the geometric route for the pairs in ``keys``, and
     the ``(task, seed, reason)`` of those whose detection failed (they keep the noisy action)."""
-    from ms_graspcorrect.correction.routes import GeometricRoute, pose_matrix
+    from ms_graspcorrect.correction.routes import GeometricRoute
     from ms_graspcorrect.detection.detector import GraspDetector
-    from ms_graspcorrect.detection.geometry import ObjectView
 
     detector = detector or GraspDetector()
     route = GeometricRoute()
@@ -50,21 +68,13 @@ def geometric_actions(paths: Iterable[Path | str], keys: set[tuple[str, int]], d
         for k, seed in enumerate(d["seed"].tolist()):
             if (task, seed) not in keys:
                 continue
-            tcp, action = d["noisy/tcp_world"][k].astype(np.float64), d["noisy/action"][k].astype(np.float64)
-            base = tcp @ np.linalg.inv(pose_matrix(action[:3], action[3:7]))
-            seg = d["noisy/pre/segmentation"][k]
-            view = ObjectView(d["noisy/pre/rgb"][k], d["noisy/pre/depth"][k], seg == d["target_segmentation_id"][k],
-                              d["noisy/pre/intrinsic"][k].astype(np.float64), d["noisy/pre/extrinsic"][k].astype(np.float64))
-            desc = d["task_description"][k]
-            desc = desc.decode() if isinstance(desc, bytes) else str(desc)
-            det = detector.detect(view, desc, tcp[:3, 1], base[:3, 3], keep_images=False)
-            if det.ok:
-                contacts = np.array([det.left_world, det.right_world], dtype=np.float64)
-                pose = route.corrected_pose(_Ctx(contacts, tcp))
+            contacts, reason, base = detect_contacts(d, k, detector)
+            if contacts is not None:
+                pose = route.corrected_pose(_Ctx(contacts, d["noisy/tcp_world"][k].astype(np.float64)))
                 out[(task, seed)] = _pose(np.linalg.inv(base) @ pose)
             else:
-                failed.append((task, seed, str(det.reason)))
-                out[(task, seed)] = action[:7]
+                failed.append((task, seed, reason))
+                out[(task, seed)] = d["noisy/action"][k, :7].astype(np.float64)
             bar.update(1)
     bar.close()
     return out, failed

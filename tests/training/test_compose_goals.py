@@ -28,3 +28,14 @@ def test_composed_goals_round_trip_into_the_dataset(pair_root, tmp_path):
     data = PairDataset.load([root], goal="composed", image_size=64, goal_files=list(written.values()))
     real = PairDataset.load([root], goal="real", image_size=64)
     assert len(data) == 4 and not np.array_equal(data.goal_img.numpy(), real.goal_img.numpy())
+
+
+def test_goals_from_the_detectors_contacts(pair_root, tmp_path):
+    """--contacts detected: the goals the hook would compose (the offline detector on o_t(g)-W)."""
+    root, _ = pair_root
+    ref = compose_all(root, tmp_path / "ref", progress=False)[TASK]
+    det = compose_all(root, tmp_path / "det", progress=False, contacts="detected")[TASK]
+    with h5py.File(ref, "r") as f, h5py.File(det, "r") as g:
+        assert g["seed"][()].tolist() == f["seed"][()].tolist() and g["ok"][()].all()
+        a, b = f["goal_composed"][()].astype(float), g["goal_composed"][()].astype(float)
+    assert not np.array_equal(a, b)  # other contacts, other goals
