@@ -54,3 +54,20 @@ def test_user_errors_are_one_line_and_exit_2_before_any_episode(tmp_path, capsys
         assert not (tmp_path / "out" / "episodes.jsonl").exists() or not (tmp_path / "out" / "episodes.jsonl").read_text()
     with pytest.raises(ValueError, match="unknown condition"):  # --debug: the exception itself
         evaluate_correction.main(["--conditions", "with-magic", "--out", str(tmp_path / "out"), "--debug"])
+
+
+def test_the_gcbc_conditions_set_the_route_the_prior_and_the_override(tmp_path):
+    import pytest
+
+    from ms_graspcorrect.correction.config import CorrectionConfig
+    from ms_graspcorrect.evaluation.correction import GCBC_OVERRIDE_MM, condition_config
+
+    ckpt = tmp_path / "gcbc.pt"
+    ckpt.write_bytes(b"")
+    cfgs = {c: condition_config(c, str(ckpt))[0] for c in ("with-gcbc", "with-gcbc-no-prior", "with-gcbc-override")}
+    assert all(c.route == "gcbc" and c.checkpoint == str(ckpt) for c in cfgs.values())
+    assert cfgs["with-gcbc"].gcbc_override_mm is None and cfgs["with-gcbc-no-prior"].grasp_prior is None
+    assert cfgs["with-gcbc-override"].gcbc_override_mm == GCBC_OVERRIDE_MM
+    assert cfgs["with-gcbc-override"].grasp_prior == cfgs["with-gcbc"].grasp_prior
+    with pytest.raises(ValueError, match="gcbc_override_mm must be > 0"):
+        CorrectionConfig(gcbc_override_mm=0.0)

@@ -31,7 +31,7 @@ class Args(RayOptions):
     """Policy specs: expert, expert-clean, solution-low, solution-high, solution-clean, keyframe,
     keyframe:<folder>, bc, bc:<path>, <file>.pt (TorchScript), module:factory."""
     conditions: tuple[str, ...] = correction_eval.CONDITIONS
-    """without, with, oracle, with-gcbc, with-gcbc-no-prior, with-policy-depth, with-no-prior, with-proposal, with-minimal,
+    """without, with, oracle, with-gcbc, with-gcbc-no-prior, with-gcbc-override, with-policy-depth, with-no-prior, with-proposal, with-minimal,
     with-grasp-frame-gate, with-<detection ablation>."""
     seed_sets: int = 3
     """Placement seed sets (the paper's 3 seeds); episode i of set s uses seed 1000 s + i."""

@@ -27,6 +27,9 @@ class CorrectionConfig:
         route: ``geometric`` (default; no weights), ``gcbc`` or ``oracle``.
         checkpoint: GCBC checkpoint path for ``route="gcbc"`` (default: the shipped
             ``ms_graspcorrect/weights/gcbc_cpu.pt``, docs/gcbc.md).
+        gcbc_override_mm: with ``route="gcbc"``, also re-grasp a grasp the gate keeps as stable
+            when GCBC's grasp lies at least this far (mm) from it and is itself stable and inside
+            the prior (:func:`.grasp_choice.route_override`); ``None`` (default): the gate decides.
         grasp_depth: for the geometric route, ``contacts`` (default: the detector's depth) or
             ``policy`` (keep the policy's depth along the approach axis when within 1 cm of the
             contacts').
@@ -96,6 +99,7 @@ class CorrectionConfig:
     grasp_prior: object = "auto"
     route: str = "geometric"
     checkpoint: str | None = None
+    gcbc_override_mm: float | None = None
     grasp_depth: str = "contacts"
     detect: str = "auto"
     blocking: bool = False
@@ -138,6 +142,8 @@ class CorrectionConfig:
             raise ValueError(f"detect must be 'auto', 'always' or 'never'; got {self.detect!r}")
         if self.correction not in CORRECTIONS:
             raise ValueError(f"correction must be one of {', '.join(CORRECTIONS)}; got {self.correction!r}")
+        if self.gcbc_override_mm is not None and self.gcbc_override_mm <= 0:
+            raise ValueError(f"gcbc_override_mm must be > 0 or None; got {self.gcbc_override_mm}")
         if self.max_corrections is not None and self.max_corrections < 0:
             raise ValueError(f"max_corrections must be >= 0 or None; got {self.max_corrections}")
         if self.max_shift <= 0 or self.max_turn_deg <= 0 or self.stage_budget_s <= 0:

@@ -168,6 +168,29 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
                        chosen=dict(summ, source=name, cost=round(cost_, 2)), candidates=n_cands, frame=frame)
 
 
+def route_override(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, prior: GraspPrior | None,
+                   pose: np.ndarray, min_shift: float, source: str = "gcbc",
+                   stability: StabilityConfig | None = None, config: ChoiceConfig | None = None) -> GraspChoice | None:
+    """A grasp the gate kept, re-grasped at a learned route's pose: the :class:`GraspChoice` of
+    ``pose`` when it lies at least ``min_shift`` (m) from the policy's grasp and passes the
+    stability check and the prior with the correction's margins; else ``None`` (keep).
+
+    For a route that knows the task's grasp (GCBC trained on its pairs): the gate only asks
+    whether a grasp holds, not whether it is where the task needs it (docs/gcbc.md)."""
+    c, sc = config or ChoiceConfig(), stability or StabilityConfig()
+    pose = np.asarray(pose, dtype=np.float64)
+    shift = float(np.linalg.norm(pose[:3, 3] - np.asarray(policy_tcp, dtype=np.float64)[:3, 3]))
+    if shift < min_shift:
+        return None
+    frame = ObjectFrame.from_model(model)
+    a, _, ok = _verdict(model, frame, prior, pose[None], half_span, sc, c.margin, c.prior_margin)
+    if not ok[0]:
+        return None
+    cost_ = float(_cost(np.asarray(policy_tcp, dtype=np.float64), pose[None], c)[0])
+    return GraspChoice(False, f"{source}-override: its grasp is {1000 * shift:.0f} mm away and stable", pose=pose,
+                       chosen=dict(a.summary(0), source=source, cost=round(cost_, 2)), candidates=1, frame=frame)
+
+
 def gate_on_frame(frame, target_id: int, robot_ids: np.ndarray, tcp: np.ndarray, half_span: float,
                   prior: GraspPrior | None, min_pixels: int = 12) -> GraspChoice | None:
     """The gate alone on one camera frame (e.g. o_t(g), with the open fingers around the object):

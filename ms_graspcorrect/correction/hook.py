@@ -49,7 +49,7 @@ from ms_graspcorrect.kinematics import PandaIK, matrix_to_quat
 from .config import CorrectionConfig
 from .control import check_control_mode, control_action
 from .execution import check_correction, plan_regrasp
-from .grasp_choice import choose_grasp, gate_on_frame
+from .grasp_choice import choose_grasp, gate_on_frame, route_override
 from .grasp_prior import ObjectFrame, resolve_prior
 from .records import CorrectionRecord, RecordWriter
 from .routes import ActionRoute, CorrectionContext, make_route
@@ -294,6 +294,13 @@ class GraspCorrect(gym.Wrapper):
             rec.policy_grasp, rec.chosen_grasp = choice.policy, choice.chosen or None
             rec.reason = choice.reason + (f"; {fallback}" if fallback else "")
             self._stage(rec, "choice", t0 + sum(rec.seconds.get(k, 0.0) for k in ("detection", "goal", "route")))
+            if choice.keep and c.gcbc_override_mm is not None and self.route.name == "gcbc" \
+                    and choice.reason == "policy-grasp-stable":
+                pose = self._proposal(b, rec, stages)  # GCBC knows the task's grasp, the gate only whether it holds
+                over = None if pose is None else route_override(model, tcp, half_span, self.prior, pose,
+                                                                c.gcbc_override_mm / 1000)
+                if over is not None:
+                    choice, rec.chosen_grasp, rec.reason = over, over.chosen, over.reason
             if choice.keep:
                 return None
             rise = None if c.max_rise is None else object_rise(view, ObjectView.from_frame(frame, frame.segmentation[0] == target_id))

@@ -11,6 +11,8 @@ Conditions:
   (``no-guided-prompting``, ``no-object-aware-sampling``, ``pivot``);
 - ``with-gcbc``: ``with`` whose action comes from a GCBC checkpoint; ``with-gcbc-no-prior``: the
   same without the task's grasp prior (GCBC's training pairs are then its only task knowledge);
+  ``with-gcbc-override``: ``with-gcbc`` that also re-grasps a kept grasp 10 mm or more from GCBC's
+  when GCBC's is stable (``CorrectionConfig.gcbc_override_mm``);
 - ``with-policy-depth``: ``with``, the grasp depth kept from the policy instead of the contacts;
 - ``with-no-prior``: ``with`` without the task's grasp prior (the stability model alone);
 - ``with-proposal``: the first round's hook, which always re-grasps where the detector proposes;
@@ -54,6 +56,7 @@ from ms_graspcorrect.evaluation.distributed import run_jobs
 from ms_graspcorrect.jsonl import append_row, open_append, read_results
 
 CONDITIONS = ("without", "with", "oracle")
+GCBC_OVERRIDE_MM = 10.0  # with-gcbc-override's bound (docs/gcbc.md)
 
 
 def condition_config(condition: str, checkpoint: str | None = None, log_dir: str | None = None,
@@ -71,17 +74,18 @@ def condition_config(condition: str, checkpoint: str | None = None, log_dir: str
                 "with-grasp-frame-gate": dict(keep_from_grasp_frame=True), "with-restore": dict(pre_frame="restore")}
     if condition in variants:
         return replace(cfg, **variants[condition]), None
-    if condition in ("with-gcbc", "with-gcbc-no-prior"):
+    if condition in ("with-gcbc", "with-gcbc-no-prior", "with-gcbc-override"):
         if checkpoint is None:
             raise ValueError(f"condition {condition!r} needs --checkpoint (a GCBC checkpoint)")
         if not Path(checkpoint).is_file():
             raise FileNotFoundError(f"GCBC checkpoint not found: {checkpoint}")
         cfg = replace(cfg, route="gcbc", checkpoint=str(checkpoint))
-        return (cfg if condition == "with-gcbc" else replace(cfg, grasp_prior=None)), None
+        more = {"with-gcbc-no-prior": dict(grasp_prior=None), "with-gcbc-override": dict(gcbc_override_mm=GCBC_OVERRIDE_MM)}
+        return replace(cfg, **more.get(condition, {})), None
     name = condition.removeprefix("with-")
     if condition.startswith("with-") and name in ABLATIONS:
         return cfg, ABLATIONS[name]
-    raise ValueError(f"unknown condition {condition!r}: use without, with, oracle, with-gcbc, with-gcbc-no-prior, with-policy-depth, "
+    raise ValueError(f"unknown condition {condition!r}: use without, with, oracle, with-gcbc, with-gcbc-no-prior, with-gcbc-override, with-policy-depth, "
                      f"with-no-prior, with-proposal, with-minimal, with-grasp-frame-gate, with-restore or with-<{'|'.join(ABLATIONS)}>")
 
 

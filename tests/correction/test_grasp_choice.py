@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ms_graspcorrect.correction.grasp_choice import choose_grasp
+from ms_graspcorrect.correction.grasp_choice import choose_grasp, route_override
 from ms_graspcorrect.correction.grasp_prior import GraspPrior, ObjectFrame, fit_prior, grasp_features
 from ms_graspcorrect.correction.stability import ObjectModel, assess
 from tests.correction.synthetic_view import box_view, top_down_tcp
@@ -106,6 +106,19 @@ def test_a_prior_moves_a_centre_grasp_to_where_the_demonstrations_grasp():
     assert there.keep
     mirrored = choose_grasp(m, top_down_tcp(0.048, 0.0, 0.02, 90), half_span=0.04, prior=prior)
     assert not mirrored.keep and mirrored.pose[0, 3] < 0  # the same offset at the head's end is wrong
+
+
+def test_a_learned_routes_grasp_overrides_a_kept_one_only_when_far_and_stable():
+    """GCBC's grasp on a peg 40 mm from a stable grasp the gate kept re-grasps there; 5 mm away, or
+    past the peg's end (nothing between the jaws), the kept grasp stays."""
+    m = model_of(**PEG)
+    policy = top_down_tcp(0.0, 0.0, 0.02, 90)
+    assert choose_grasp(m, policy, half_span=0.04).keep
+    over = route_override(m, policy, 0.04, None, top_down_tcp(-0.04, 0.0, 0.02, 90), min_shift=0.01)
+    assert over is not None and not over.keep and over.reason.startswith("gcbc-override: its grasp is 40 mm")
+    assert over.pose[0, 3] == pytest.approx(-0.04) and over.chosen["source"] == "gcbc"
+    assert route_override(m, policy, 0.04, None, top_down_tcp(-0.005, 0.0, 0.02, 90), min_shift=0.01) is None
+    assert route_override(m, policy, 0.04, None, top_down_tcp(0.14, 0.0, 0.02, 90), min_shift=0.01) is None
 
 
 def test_prior_tolerances_from_floors_and_from_outcomes():
