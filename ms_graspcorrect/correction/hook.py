@@ -12,7 +12,7 @@ policy commands open jaws to close around a movable object seen between them by 
 3. **keep or correct** (:mod:`.grasp_choice`): the policy's grasp is scored by the stability model
    (:mod:`.stability`) and the task's grasp prior (:mod:`.grasp_prior`); a stable grasp the prior
    accepts is kept. Otherwise the detection stage (:class:`~ms_graspcorrect.detection.GraspDetector`)
-   and the action route (``geometric`` from its 3D contacts, ``gcbc`` from the goal image) propose
+   and the action route (``geometric`` from its 3D contacts, ``gcbc`` from the goal image; :mod:`.proposal`) propose
    a grasp, taken when stable and well inside the prior (``correction="gated"``), else the nearest
    stable grasp is (``oracle``: the task's reference grasp, for evaluation, unscored);
 4. **goal image** (:class:`~ms_graspcorrect.goal.GoalComposer`) from both frames and the chosen
@@ -44,15 +44,16 @@ from ms_graspcorrect.detection.detector import DetectionConfig, GraspDetector
 from ms_graspcorrect.detection.geometry import ObjectView
 from ms_graspcorrect.goal import GoalComposer, GoalConfig
 from ms_graspcorrect.grasp_moment import HAND_CAMERA, robot_segmentation_ids
-from ms_graspcorrect.kinematics import PandaIK, matrix_to_quat
+from ms_graspcorrect.kinematics import PandaIK
 
 from .config import CorrectionConfig
 from .control import check_control_mode, control_action
 from .execution import check_correction, plan_regrasp
 from .grasp_choice import choose_grasp, gate_on_frame, route_override
 from .grasp_prior import ObjectFrame, resolve_prior
+from .proposal import compose_goal, route_proposal
 from .records import CorrectionRecord, RecordWriter
-from .routes import ActionRoute, CorrectionContext, make_route
+from .routes import ActionRoute, make_route
 from .second_look import follow_object, object_rise
 from .shadow import ShadowScene, pre_grasp_frame
 from .snapshots import SnapshotRing
@@ -267,12 +268,12 @@ class GraspCorrect(gym.Wrapper):
         model = ObjectModel.before_grasp(view, pre.segmentation[0], robot_segmentation_ids(self.env), tcp)
         self._stage(rec, "perception", t0)
         base_m = base.to_transformation_matrix()[b].cpu().numpy().astype(np.float64)
-        stages = dict(frame=frame, pre=pre, view=view, tcp=tcp, tcp_pre=tcp_pre, base_m=base_m, target_id=target_id)
+        stages = dict(b=b, frame=frame, pre=pre, view=view, tcp=tcp, tcp_pre=tcp_pre, base_m=base_m, target_id=target_id)
         frame_pre = None  # the object's frame on o_t(g)-W, when the choice computed it
         if self.route.name == "oracle":  # the evaluation's upper bound: the reference grasp, unscored
-            corrected = self._proposal(b, rec, stages)
+            corrected = self._proposal(rec, stages)
         elif c.correction == "proposal":  # the first round's behaviour: always the route's grasp
-            corrected = self._proposal(b, rec, stages)
+            corrected = self._proposal(rec, stages)
             if corrected is None:
                 return None
         else:
@@ -284,7 +285,7 @@ class GraspCorrect(gym.Wrapper):
             def proposals(nothing_found: bool):
                 if not (detect or (nothing_found and c.detect != "never")):
                     return []
-                pose = self._proposal(b, rec, stages)
+                pose = self._proposal(rec, stages)
                 # Intent: contacts a VLM chose (not its offline fallback's), or a GCBC action.
                 intent = self.route.needs_goal_image or (vlm and not rec.detection_fallback)
                 return [] if pose is None else [(self.route.name, pose, intent)]
@@ -296,7 +297,7 @@ class GraspCorrect(gym.Wrapper):
             self._stage(rec, "choice", t0 + sum(rec.seconds.get(k, 0.0) for k in ("detection", "goal", "route")))
             if choice.keep and c.gcbc_override_mm is not None and self.route.name == "gcbc" \
                     and choice.reason == "policy-grasp-stable":
-                pose = self._proposal(b, rec, stages)  # GCBC knows the task's grasp, the gate only whether it holds
+                pose = self._proposal(rec, stages)  # GCBC knows the task's grasp, the gate only whether it holds
                 over = None if pose is None else route_override(model, tcp, half_span, self.prior, pose,
                                                                 c.gcbc_override_mm / 1000)
                 if over is not None:
@@ -313,7 +314,7 @@ class GraspCorrect(gym.Wrapper):
             rec.contacts = pads.round(5).tolist()
             if c.compose_goal and rec.goal_ok is None:  # stage 2 for the record: the goal image of the chosen grasp
                 t0 = time.perf_counter()
-                self._compose(rec, stages, pads)
+                compose_goal(self.env, self.composer, rec, stages, pads)
                 self._stage(rec, "goal", t0)
         t0 = time.perf_counter()
         rec.corrected_tcp = corrected.round(5).tolist()
@@ -362,56 +363,8 @@ class GraspCorrect(gym.Wrapper):
         self._stage(rec, "choice", t0)
         return True
 
-    def _proposal(self, b: int, rec: CorrectionRecord, st: dict) -> np.ndarray | None:
-        """The route's grasp: detection on o_t(g)-W, the goal image, the route's pose (or ``None``
-        with the reason recorded)."""
-        c = self.config
-        contacts, goal = None, None
-        if self.route.name != "oracle":
-            t0 = time.perf_counter()
-            det = self.detector.detect(st["view"], rec.description, st["tcp_pre"][:3, 1], st["base_m"][:3, 3],
-                                       keep_images=c.log_dir is not None)
-            rec.note_detection(det)  # ok, VLM calls, backend, fallback and why
-            for k, img in det.images.items():
-                rec.images[f"detection_{k}"] = img
-            self._stage(rec, "detection", t0)
-            if det.unavailable:  # a VLM failed and the offline fallback is off: keep the policy's grasp, in every mode
-                from ms_graspcorrect.detection.detector import DetectionUnavailable
-
-                raise DetectionUnavailable(f"detection failed: {det.reason}")
-            if not det.ok:
-                rec.reason = f"detection failed: {det.reason}"
-                return None
-            if det.fallback and not rec.reason:
-                rec.reason = f"detected by the offline fallback ({det.fallback_reason})"
-            contacts = np.array([det.left_world, det.right_world], dtype=np.float64)
-            if rec.contacts is None:
-                rec.contacts = contacts.round(5).tolist()
-            if self.route.needs_goal_image or c.compose_goal:
-                t0 = time.perf_counter()
-                goal = self._compose(rec, st, contacts)
-                self._stage(rec, "goal", t0)
-            if self.route.needs_goal_image and not goal.ok:
-                rec.reason = f"no goal image: {goal.reason}"
-                return None
-        t0 = time.perf_counter()
-        local = np.linalg.inv(st["base_m"]) @ st["tcp"]
-        ctx = CorrectionContext(env=self.env, b=b, frame=st["frame"], pre_frame=st["pre"], tcp_world=st["tcp"],
-                                action=np.r_[local[:3, 3], matrix_to_quat(torch.as_tensor(local[None, :3, :3]))[0].numpy(), 1.0],
-                                contacts=contacts, goal=goal)
-        pose = np.asarray(self.route.corrected_pose(ctx), dtype=np.float64)
-        self._stage(rec, "route", t0)
-        return pose
-
-    def _compose(self, rec: CorrectionRecord, st: dict, contacts: np.ndarray):
-        frame, seg = st["frame"], st["frame"].segmentation[0]
-        goal = self.composer.compose(frame, contacts, st["tcp"], seg == st["target_id"],
-                                     np.isin(seg, robot_segmentation_ids(self.env)),
-                                     pre_frame=st["pre"], pre_object_mask=st["pre"].segmentation[0] == st["target_id"])
-        rec.goal_ok, rec.goal_reason = goal.ok, goal.reason
-        if goal.ok:
-            rec.images.update(goal=goal.rgb, background=goal.background)
-        return goal
+    def _proposal(self, rec: CorrectionRecord, st: dict) -> np.ndarray | None:
+        return route_proposal(self.env, self.detector, self.route, self.composer, self.config, rec, st, self._stage)
 
     # ------------------------------------------------------------------ records
     def _log(self, rec: CorrectionRecord) -> None:

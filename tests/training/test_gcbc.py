@@ -175,3 +175,41 @@ def test_policy_api_for_the_hook(pair_root, tiny_data, tmp_path):
     assert a_o.shape == (7,) and abs(np.linalg.norm(a_o[3:]) - 1) < 1e-5
     batch = policy.correct(d["noisy/rgb"][:1], d["clean/rgb"][:1], d["noisy/action"][:1], seed=3)
     assert np.array_equal(batch[0], a_o)
+
+
+def test_export_keeps_the_policy_and_records_its_provenance(tiny_data, tmp_path):
+    import json
+
+    from ms_graspcorrect.training.export import export
+
+    model = GCBCModel(tiny_config())
+    model.normalizer.fit(tiny_data.current_action, tiny_data.goal_action)
+    save_checkpoint(tmp_path / "run" / "checkpoint.pt", model, step=7)
+    (tmp_path / "run" / "run.json").write_text(json.dumps({"git_revision": "abc123"}))
+    (tmp_path / "run" / "eval.json").write_text(json.dumps({"tasks": {"all": {"n": 4}}}))
+    prov = export(tmp_path / "run" / "checkpoint.pt", tmp_path / "w" / "gcbc.pt", command="train it",
+                  eval_json=tmp_path / "run" / "eval.json")
+    assert prov["step"] == 7 and prov["run"]["git_revision"] == "abc123" and prov["eval"] == {"all": {"n": 4}}
+    assert json.loads((tmp_path / "w" / "gcbc.json").read_text())["command"] == "train it"
+    slim = read_checkpoint(tmp_path / "w" / "gcbc.pt")
+    assert slim["optimizer"] is None and slim["extra"]["provenance"]["command"] == "train it"
+    assert (tmp_path / "w" / "gcbc.pt").stat().st_size < (tmp_path / "run" / "checkpoint.pt").stat().st_size
+    loaded = load_policy(tmp_path / "w" / "gcbc.pt")
+    assert _state_equal(model.state_dict(), loaded.state_dict())
+
+
+def test_the_shipped_checkpoint_loads_and_says_where_it_came_from():
+    """The package's default GCBC weights (package data, at most 25 MB): a policy for the tasks it
+    was trained on, with its training command, data and git revision beside it."""
+    from ms_graspcorrect.training.policy import GCBCPolicy
+    from ms_graspcorrect.weights import default_gcbc_checkpoint, provenance
+
+    path = default_gcbc_checkpoint()
+    assert path.stat().st_size <= 25e6
+    prov = provenance(path)
+    assert "train-gcbc" in prov["command"] and prov["run"]["git_revision"] and prov["files"]
+    policy = GCBCPolicy.load(path)
+    assert {"PegInsertionSide-v1", "InsertPeg-v2"} <= set(policy.tasks)
+    rgb = np.zeros((128, 128, 3), np.uint8)
+    a_o = policy.correct(rgb, rgb, np.array([0.5, 0, 0.1, 0, 1, 0, 0], np.float32), seed=0)
+    assert a_o.shape == (7,) and np.isfinite(a_o).all()
