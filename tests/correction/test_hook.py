@@ -179,8 +179,10 @@ def test_unsupported_control_mode_and_missing_camera_are_named():
         GraspCorrect(make_env("PickCube-v1", control_mode="pd_ee_delta_pos"))
     with pytest.raises(ValueError, match="panda_wristcam"):
         GraspCorrect(make_env("PickCube-v1", robot_uids="panda"))
-    with pytest.raises(ValueError, match="checkpoint"):
-        GraspCorrect(make_env("PickCube-v1"), CorrectionConfig(route="gcbc"))
+    with pytest.raises(FileNotFoundError, match="nope.pt: checkpoint not found"):
+        GraspCorrect(make_env("PickCube-v1"), CorrectionConfig(route="gcbc", checkpoint="/nonexistent/nope.pt"))
+    shipped = GraspCorrect(make_env("PickCube-v1"), CorrectionConfig(route="gcbc"))  # no path: the package's weights
+    assert shipped.route.name == "gcbc" and "PickCube-v1" in shipped.route.policy.tasks
 
 
 def test_trigger_waits_for_the_grasp(state_env):
