@@ -27,11 +27,12 @@ def test_evaluate_summarize_only_runs_as_the_console_would(tmp_path):
     from ms_graspcorrect.cli import evaluate_correction
 
     rows = [dict(task="PickCube-v1", policy="expert", condition=c, seed_set=0, episode=0, seed=0, success=ok)
-            for c, ok in (("without", False), ("with", True), ("oracle", True))]
+            for c, ok in (("without", False), ("with", True), ("oracle", True), ("with-gcbc", True))]
     (tmp_path / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     assert evaluate_correction.main(["--summarize-only", "--out", str(tmp_path)]) is None
     table = (tmp_path / "summary.md").read_text()
     assert "| expert | with | 100.0 ± 0.0 |" in table
+    assert "| expert | with-gcbc | 100.0 ± 0.0 |" in table  # a condition outside the defaults is summarised too
     assert any("gap closed, on the averages" in line and "1.00" in line for line in table.splitlines())
     assert "| PickCube-v1 | expert | with | 1 | 0 | 0 | 0 |" in table  # failure -> success, counted
 

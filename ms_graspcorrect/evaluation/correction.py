@@ -369,7 +369,8 @@ def write_summary(rows: list[dict], out: Path, conditions=CONDITIONS) -> str:
         for v in summary.values():
             f.write(f"{v['task']},{v['policy']},{v['condition']},{v['episodes']},{v['mean']:.2f},{v['std']:.2f},"
                     f"{' '.join(f'{r:.1f}' for r in v['rates'])}\n")
-    conds = [c for c in conditions if any(v["condition"] == c for v in summary.values())]
+    present = list(dict.fromkeys(r["condition"] for r in rows))  # every condition in the rows, first seen first
+    conds = [c for c in conditions if c in present] + [c for c in present if c not in conditions]
     trans = transitions(rows)
     (out / "transitions.json").write_text(json.dumps(trans, indent=1))
     table = table_1(summary, conds) + "\n\nPer episode, against the same episode without the hook:\n\n" + transitions_table(trans)
