@@ -72,3 +72,15 @@ def test_the_gcbc_conditions_set_the_route_the_prior_and_the_override(tmp_path):
     assert cfgs["with-gcbc-override"].grasp_prior == cfgs["with-gcbc"].grasp_prior
     with pytest.raises(ValueError, match="gcbc_override_mm must be > 0"):
         CorrectionConfig(gcbc_override_mm=0.0)
+
+
+def test_every_package_folder_is_installed_with_its_data():
+    """A folder with an __init__.py left out of pyproject's packages would be missing from a wheel
+    (the editable install used here would not notice); the shipped weights must travel as data."""
+    setup = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    installed = set(setup["packages"])
+    for src, name in [("ms_graspcorrect", "ms_graspcorrect")] + [(d, f"ms_graspcorrect.{d}") for d in ("tasks", "baselines", "training")]:
+        for init in (ROOT / src).rglob("__init__.py"):
+            rel = init.parent.relative_to(ROOT / src).parts
+            assert ".".join((name, *rel)) in installed, f"{init.parent} is not in pyproject's packages"
+    assert "*.pt" in setup["package-data"]["ms_graspcorrect.weights"]
