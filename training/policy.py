@@ -16,7 +16,7 @@ import torch
 
 from .data import _images
 from .model import GCBCModel
-from .trainer import load_policy
+from .trainer import policy_from_state, read_checkpoint
 
 
 class GCBCPolicy:
@@ -31,17 +31,16 @@ class GCBCPolicy:
 
     @classmethod
     def load(cls, checkpoint: Path | str, device: str = "cpu", num_samples: int = 8) -> GCBCPolicy:
-        return cls(load_policy(checkpoint, device), device, num_samples, cls._tasks_of(checkpoint))
+        state = read_checkpoint(checkpoint)  # once: the weights and the tasks they were trained on
+        return cls(policy_from_state(state, device), device, num_samples, cls._tasks_of(state))
 
     @property
     def config(self):
         return self.model.config
 
-    @classmethod
-    def _tasks_of(cls, checkpoint) -> list[str]:
-        from .trainer import read_checkpoint
-
-        extra = read_checkpoint(checkpoint).get("extra", {})
+    @staticmethod
+    def _tasks_of(state: dict) -> list[str]:
+        extra = state.get("extra", {})
         seeds = extra.get("train_seeds") or extra.get("provenance", {}).get("training_seeds") or {}
         return sorted(seeds)
 

@@ -91,7 +91,11 @@ def read_checkpoint(path: Path) -> dict:
 
 def load_policy(path: Path, device: str = "cpu") -> GCBCModel:
     """The policy of a checkpoint, with its normaliser and config, in eval mode."""
-    state = read_checkpoint(path)
+    return policy_from_state(read_checkpoint(path), device)
+
+
+def policy_from_state(state: dict, device: str = "cpu") -> GCBCModel:
+    """The policy of a checkpoint already read with :func:`read_checkpoint`."""
     policy = GCBCModel(from_dict(state["config"]))
     policy.load_state_dict(state["model"])
     return policy.to(device).eval()
