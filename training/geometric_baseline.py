@@ -55,7 +55,7 @@ def geometric_actions(paths: Iterable[Path | str], keys: set[tuple[str, int]], d
                       progress: bool = True) -> tuple[dict[tuple[str, int], np.ndarray], list[tuple[str, int, str]]]:
     """``{(task, seed): (7,) [p, q wxyz]}`` of the geometric route for the pairs in ``keys``, and
     the ``(task, seed, reason)`` of those whose detection failed (they keep the noisy action)."""
-    from ms_graspcorrect.correction.routes import GeometricRoute
+    from ms_graspcorrect.correction.routes import CorrectionContext, GeometricRoute
     from ms_graspcorrect.detection.detector import GraspDetector
 
     detector = detector or GraspDetector()
@@ -70,7 +70,9 @@ def geometric_actions(paths: Iterable[Path | str], keys: set[tuple[str, int]], d
                 continue
             contacts, reason, base = detect_contacts(d, k, detector)
             if contacts is not None:
-                pose = route.corrected_pose(_Ctx(contacts, d["noisy/tcp_world"][k].astype(np.float64)))
+                ctx = CorrectionContext(env=None, b=0, frame=None, pre_frame=None, contacts=contacts,
+                                        tcp_world=d["noisy/tcp_world"][k].astype(np.float64), action=d["noisy/action"][k])
+                pose = route.corrected_pose(ctx)
                 out[(task, seed)] = _pose(np.linalg.inv(base) @ pose)
             else:
                 failed.append((task, seed, reason))
@@ -78,10 +80,3 @@ def geometric_actions(paths: Iterable[Path | str], keys: set[tuple[str, int]], d
             bar.update(1)
     bar.close()
     return out, failed
-
-
-class _Ctx:
-    """The part of a :class:`~ms_graspcorrect.correction.routes.CorrectionContext` the route reads."""
-
-    def __init__(self, contacts, tcp_world):
-        self.contacts, self.tcp_world = contacts, tcp_world
