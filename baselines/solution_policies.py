@@ -581,6 +581,25 @@ def high(env) -> SolutionPolicy:
     return SolutionPolicy(env, *NOISE[_task_id(env)]["high"])
 
 
+#: The grasp noise of :func:`broad` (every task): wider than "high", so that labelled attempts cover
+#: the grasps a task succeeds and fails from (for fitting a grasp prior's success model).
+BROAD = (0.02, 15.0)
+
+
+def broad(env) -> SolutionPolicy:
+    """The solution policy with broad grasp noise (:data:`BROAD`; 2 cm, 15 deg), for labelled attempts."""
+    return SolutionPolicy(env, *BROAD)
+
+
+#: The grasp noise of :func:`turned`: grasps turned about the approach more than shifted.
+TURNED = (0.01, 25.0)
+
+
+def turned(env) -> SolutionPolicy:
+    """The solution policy with grasps turned about the approach (:data:`TURNED`; 1 cm, 25 deg), for labelled attempts."""
+    return SolutionPolicy(env, *TURNED)
+
+
 def clean(env) -> SolutionPolicy:
     """The solution policy without grasp noise."""
     return SolutionPolicy(env, 0.0, 0.0)

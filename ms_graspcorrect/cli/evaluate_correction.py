@@ -31,7 +31,7 @@ class Args(RayOptions):
     """Policy specs: expert, expert-clean, solution-low, solution-high, solution-clean, keyframe,
     keyframe:<folder>, bc, bc:<path>, <file>.pt (TorchScript), module:factory."""
     conditions: tuple[str, ...] = correction_eval.CONDITIONS
-    """without, with, oracle, with-gcbc, with-gcbc-no-prior, with-gcbc-override, with-policy-depth, with-no-prior, with-proposal, with-minimal,
+    """without, with, oracle, with-gcbc, with-gcbc-no-prior, with-gcbc-override, with-policy-depth, with-no-prior, with-no-fitness-gate, with-proposal, with-minimal,
     with-grasp-frame-gate, with-<detection ablation>."""
     seed_sets: int = 3
     """Placement seed sets (the paper's 3 seeds); episode i of set s uses seed 1000 s + i."""
@@ -45,6 +45,9 @@ class Args(RayOptions):
     """Where `keyframe` and `bc` find <task>/keyframe.pt and <task>/bc.pt."""
     checkpoint: str | None = None
     """GCBC checkpoint for the with-gcbc and with-gcbc-no-prior conditions."""
+    grasp_prior: Path | None = None
+    """A folder of grasp priors (<task>.json, as ms-graspcorrect-fit-prior writes them) or one prior
+    file, used by every hooked condition but the *-no-prior ones in place of the packaged priors."""
     control_mode: str = "pd_joint_pos"
     """The envs' control mode (the scripted expert and BC need pd_joint_pos)."""
     blocking: bool = False
@@ -83,7 +86,8 @@ def run(argv: list[str] | None = None) -> str:
                                         args.episodes, args.policy_dir, args.checkpoint,
                                         args.control_mode, args.first_seed_set, progress=not args.quiet,
                                         blocking=args.blocking, selector=selector, fresh_scene=args.fresh_scene,
-                                        ray=args.ray_options())
+                                        ray=args.ray_options(),
+                                        grasp_prior=None if args.grasp_prior is None else str(args.grasp_prior))
         for task in args.tasks:
             for pol in args.policies:
                 for cond in args.conditions:

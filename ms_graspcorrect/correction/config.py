@@ -44,6 +44,10 @@ class CorrectionConfig:
             of the env) and return the observation after the re-grasp; any policy loop then works
             unchanged. Otherwise the correction takes the next steps and ``correcting`` is true.
         window: W, steps between the pre-grasp frame and t(g) (the paper: 10).
+        whole_view: when the target is cut off on o_t(g)-W (past the image's border, behind a
+            finger), fit the object's frame (centre, axes, polarity) on the nearest earlier frame,
+            up to 30 steps further back, that sees it whole (:mod:`.wide_view`), so that the
+            grasp prior's offsets can be checked; ``False``: only on o_t(g)-W.
         close_below: a gripper command below this is "close" (ManiSkill's Panda: -1 closed, +1 open).
         open_above: the jaws count as open when each finger joint is above this (m; max 0.04).
         min_pixels: hand-camera pixels of a movable object between the jaws that make a grasp moment.
@@ -62,6 +66,9 @@ class CorrectionConfig:
             along with the object if it moved since o_t(g)-W (the policy's own approach pushes
             some objects 7-80 mm before its jaws close), by more than ``look_again_shift`` (m) or
             ``look_again_turn_deg``; only when both views show the whole object (or its rim).
+        fitness_margin: where the task's grasp prior has a success model (fitted from labelled
+            attempts, :mod:`.success_model`), a stable grasp inside the prior is still corrected
+            when its predicted success lies more than this below the best its view allows.
         max_rise: keep the policy's grasp when the object's top rose more than this (m) between
             o_t(g)-W and o_t(g) (:func:`.second_look.object_rise`: a jaw on a rim tipped it up,
             and letting go would drop it); ``None``: never.
@@ -104,6 +111,7 @@ class CorrectionConfig:
     detect: str = "auto"
     blocking: bool = False
     window: int = PRE_GRASP_WINDOW
+    whole_view: bool = True
     close_below: float = 0.0
     open_above: float = 0.015
     min_pixels: int = 12
@@ -117,6 +125,7 @@ class CorrectionConfig:
     look_again: bool = True
     look_again_shift: float = 0.002
     look_again_turn_deg: float = 3.0
+    fitness_margin: float = 0.3
     max_rise: float | None = 0.012
     descend_steps: int = 10
     settle_steps: int = 3
@@ -146,6 +155,8 @@ class CorrectionConfig:
             raise ValueError(f"gcbc_override_mm must be > 0 or None; got {self.gcbc_override_mm}")
         if self.max_corrections is not None and self.max_corrections < 0:
             raise ValueError(f"max_corrections must be >= 0 or None; got {self.max_corrections}")
+        if not 0 <= self.fitness_margin <= 1:
+            raise ValueError(f"fitness_margin must be between 0 and 1; got {self.fitness_margin}")
         if self.max_shift <= 0 or self.max_turn_deg <= 0 or self.stage_budget_s <= 0:
             raise ValueError("max_shift, max_turn_deg and stage_budget_s must be > 0")
         if not (0 <= self.min_shift < self.max_shift and 0 <= self.min_turn_deg < self.max_turn_deg):

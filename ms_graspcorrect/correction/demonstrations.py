@@ -26,6 +26,7 @@ from ms_graspcorrect.grasp_moment import HAND_CAMERA, robot_segmentation_ids
 from .stability import ObjectModel
 from .target import grasp_target
 from .trigger import GraspTrigger
+from .wide_view import look_back
 
 
 def record_demonstrations(task: str, policy_spec: str, seeds, out: str | Path, max_steps: int | None = None,
@@ -75,11 +76,13 @@ def _rename_robot(state: dict, u) -> dict:
 
 
 def trajectory_grasps(h5_path: str | Path, env, window: int = PRE_GRASP_WINDOW,
-                      max_episodes: int | None = None) -> list[tuple[ObjectModel, np.ndarray, dict]]:
-    """(object model from the pre-grasp view, TCP (4, 4) at the grasp, episode info: id, step,
-    and ``success`` as the file records it, else ``None``) per episode of a ManiSkill trajectory
-    file whose grasp moment could be found; ``env`` must be the task's env with the hand camera
-    (``make_env``)."""
+                      max_episodes: int | None = None, progress: bool = False) -> list[tuple[ObjectModel, np.ndarray, dict]]:
+    """(object model from the pre-grasp view, TCP (4, 4) at the grasp, episode info) per episode
+    of a ManiSkill trajectory file whose grasp moment could be found; ``env`` must be the task's
+    env with the hand camera (``make_env``). The info holds the episode's id, the grasp step,
+    ``success`` as the file records it (else ``None``), ``half_span`` (the jaws' half opening at
+    the grasp) and ``frame``: the object's frame as the hook fits it, from earlier frames too where
+    the pre-grasp view cuts the object off (:func:`.wide_view.look_back`)."""
     import h5py
     from mani_skill.trajectory.utils import dict_to_list_of_dicts
 
@@ -88,8 +91,10 @@ def trajectory_grasps(h5_path: str | Path, env, window: int = PRE_GRASP_WINDOW,
     trigger = GraspTrigger()
     u = env.unwrapped
     out = []
+    from tqdm import tqdm
+
     with h5py.File(h5_path, "r") as f:
-        for ep in meta["episodes"][:max_episodes]:
+        for ep in tqdm(meta["episodes"][:max_episodes], desc=f"grasps {h5_path.stem}", disable=not progress):
             traj = f[f"traj_{ep['episode_id']}"]
             actions = np.asarray(traj["actions"])
             states = dict_to_list_of_dicts(_read_group(traj["env_states"]))
@@ -106,14 +111,23 @@ def trajectory_grasps(h5_path: str | Path, env, window: int = PRE_GRASP_WINDOW,
                     continue
                 seg, _, _ = grasp_target(u, 0, between)
                 tcp = u.agent.tcp.pose.to_transformation_matrix()[0].cpu().numpy().astype(np.float64)
-                u.set_state_dict(_rename_robot(states[max(t - window, 0)], u))
-                pre = capture(env, [HAND_CAMERA])[HAND_CAMERA][0]
+                half_span = float(u.agent.robot.get_qpos()[0, -2:].mean())
+                w = min(window, int(t))
+
+                def render(k: int, t=int(t), w=w):
+                    if t - w - k < 0:
+                        return None
+                    u.set_state_dict(_rename_robot(states[t - w - k], u))
+                    return capture(env, [HAND_CAMERA])[HAND_CAMERA][0]
+
+                pre = render(0)
                 mask = pre.segmentation[0] == seg
                 if mask.sum() >= 12:
-                    model = ObjectModel.before_grasp(ObjectView.from_frame(pre, mask), pre.segmentation[0],
-                                                     robot_segmentation_ids(env), tcp)
-                    out.append((model, tcp,
-                                dict(episode_id=ep["episode_id"], step=int(t), success=ep.get("success"))))
+                    robot = robot_segmentation_ids(env)
+                    model = ObjectModel.before_grasp(ObjectView.from_frame(pre, mask), pre.segmentation[0], robot, tcp)
+                    frame, _ = look_back(render, seg, robot, tcp, model)
+                    out.append((model, tcp, dict(episode_id=ep["episode_id"], step=int(t), success=ep.get("success"),
+                                                 half_span=half_span, frame=frame)))
                 break
     return out
 

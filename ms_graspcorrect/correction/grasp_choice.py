@@ -34,6 +34,7 @@ import numpy as np
 
 from .grasp_prior import GraspPrior, ObjectFrame, grasp_features
 from .stability import ObjectModel, StabilityConfig, assess
+from .success_model import inputs
 
 
 @dataclass(frozen=True)
@@ -51,6 +52,11 @@ class ChoiceConfig:
     margin: float = 0.6  # a corrected grasp must pass with the cone's and the patch's tolerances times this
     prior_margin: float = 0.15  # ... and the prior's tolerances times this: near where the task's grasps lie
     align_reach_deg: float = 50.0  # the exact squaring turns are tried up to this far
+    #: With a success model (:mod:`.success_model`): a stable policy grasp is kept unless its
+    #: predicted success lies more than this below the best its view allows (at the task's grasp)...
+    fitness_margin: float = 0.3
+    #: ... and a correction's grasp must be predicted within this of the best.
+    target_slack: float = 0.1
 
 
 @dataclass
@@ -82,24 +88,37 @@ def _cost(policy: np.ndarray, poses: np.ndarray, c: ChoiceConfig) -> np.ndarray:
     return across / c.across_scale + along / c.along_scale + turn / c.turn_scale_deg
 
 
-def _verdict(model, frame, prior, poses, half_span, sc, margin: float = 1.0, prior_margin: float = 1.0):
-    """Stability and prior verdicts; ``margin < 1`` tightens the friction cone and the patch, ``prior_margin < 1`` the prior's tolerances (for a correction's target: well inside,
-    not on the edge)."""
+def _verdict(model, frame, prior, poses, half_span, sc, margin: float = 1.0, prior_margin: float = 1.0,
+             slack: float | None = None):
+    """Stability, prior and task-fitness verdicts. ``margin < 1`` tightens the friction cone and
+    the patch, ``prior_margin < 1`` the prior's tolerances (for a correction's target: well inside,
+    not on the edge). With the prior's success model, a grasp must also be predicted to succeed
+    within ``slack`` of the best its view allows. Returns (assessment, prior_ok, ok, p, best)."""
     if margin != 1.0:
         sc = replace(sc, friction=sc.friction * margin, min_patch=1 - (1 - sc.min_patch) * margin,
                      round_face_deg=sc.round_face_deg * margin)
     a = assess(model, poses, half_span, sc, round_object=frame.period_deg is None)
     ok = a.stable.copy()
     prior_ok = np.ones(len(poses), bool)
+    p = best = np.full(len(poses), np.nan)
     if prior is not None:
-        prior_ok = prior.accepts(grasp_features(frame, model, poses), frame, model.complete, scale=prior_margin)
+        feats = grasp_features(frame, model, poses)
+        success = prior.success_model
+        # A correction's target (prior_margin < 1) lies near where the success model peaks, else near the medians.
+        aim = success.peak() if (success is not None and prior_margin < 1) else None
+        prior_ok = prior.accepts(feats, frame, model.complete, scale=prior_margin, aim=aim)
         ok &= prior_ok
-    return a, prior_ok, ok
+        if success is not None and slack is not None:
+            x = inputs(feats, model.complete or frame.measurable)
+            p, best = success.probability(x), success.best_given(x)
+            ok &= p >= best - slack
+    return a, prior_ok, ok, p, best
 
 
 def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, prior: GraspPrior | None = None,
                  proposals=None, prefer_proposal: bool = False,
-                 stability: StabilityConfig | None = None, config: ChoiceConfig | None = None) -> GraspChoice:
+                 stability: StabilityConfig | None = None, config: ChoiceConfig | None = None,
+                 frame: ObjectFrame | None = None) -> GraspChoice:
     """Keep the policy's grasp or pick the nearest stable one (see the module docstring).
 
     ``proposals``: a list of (source, (4, 4) pose[, intent]), or a callable
@@ -107,18 +126,28 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
     runs only then); ``nothing_found`` tells it that the search found no stable grasp nearby, and
     a proposal then needs only pass without the margins. A preferred proposal with ``intent`` (a
     VLM's contacts, which carry the instruction's intent) passes without the margins too; one
-    without (the offline detector's) must land well inside the prior, like the minimal grasp."""
+    without (the offline detector's) must land well inside the prior, like the minimal grasp.
+
+    ``frame``: the object's frame, when it comes from another view than ``model``'s (an earlier
+    frame that saw the whole object, :mod:`.wide_view`); by default it is fitted on ``model``."""
     c, sc = config or ChoiceConfig(), stability or StabilityConfig()
-    frame = ObjectFrame.from_model(model)
+    frame = frame if frame is not None else ObjectFrame.from_model(model)
     policy_tcp = np.asarray(policy_tcp, dtype=np.float64)
-    a, prior_ok, ok = _verdict(model, frame, prior, policy_tcp[None], half_span, sc)
-    feats = {k: round(float(v[0]), 3) for k, v in grasp_features(frame, model, policy_tcp[None]).items()}
+    a, prior_ok, ok, p, best = _verdict(model, frame, prior, policy_tcp[None], half_span, sc, slack=c.fitness_margin)
+    feats = {k: round(float(v[0]), 4) for k, v in grasp_features(frame, model, policy_tcp[None]).items()}
     policy = dict(a.summary(0), prior_ok=bool(prior_ok[0]), features=feats,
                   object=dict(extents_mm=(frame.extents * 1000).round(1).tolist(), period_deg=frame.period_deg,
-                              polarity=frame.polarity, complete=model.complete, rim_fit=frame.circle))
+                              polarity=frame.polarity, complete=model.complete, rim_fit=frame.circle,
+                              whole_frame=frame.whole, ends=list(frame.ends)))
+    if np.isfinite(p[0]):
+        policy.update(predicted_success=round(float(p[0]), 3), predicted_best=round(float(best[0]), 3))
     if ok[0]:
         return GraspChoice(True, "policy-grasp-stable", policy=policy)
-    why = a.reason[0] or "outside the task's grasp prior"
+    why = a.reason[0] or ("outside the task's grasp prior" if not prior_ok[0] else
+                          f"unlikely to succeed from there (predicted {p[0]:.2f}, {best[0]:.2f} at the task's grasp)")
+    success = prior.success_model if prior is not None else None
+    # With a success model the target lies near its peak and is predicted to succeed nearly as well.
+    aim_margin, slack = c.prior_margin, (c.target_slack if success is not None else None)
 
     base = policy_tcp.copy()
     top = float(np.percentile(model.points[:, 2], 95))
@@ -128,9 +157,10 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
     coarse = np.arange(-c.reach, c.reach + 1e-9, c.coarse_step)
     turned = rotate_about_approach(base, yaws)
     cands = _shifted(turned, coarse)
-    if prior is not None and (model.complete or frame.circle):  # also where the prior says, however far
-        cands = np.concatenate([cands, _shifted(_at_prior(turned, frame, model, prior), np.array([-c.coarse_step, 0.0, c.coarse_step]))])
-    av, _, okv = _verdict(model, frame, prior, cands, half_span, sc, c.margin, c.prior_margin)
+    aimed = None if prior is None else _at_prior(turned, frame, model, prior)
+    if aimed is not None:  # also where the prior says, however far
+        cands = np.concatenate([cands, _shifted(aimed, np.array([-c.coarse_step, 0.0, c.coarse_step]))])
+    av, _, okv, *_ = _verdict(model, frame, prior, cands, half_span, sc, c.margin, aim_margin, slack)
     cost = _cost(policy_tcp, cands, c)
     best = None
     if okv.any():
@@ -138,7 +168,7 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
         order = np.argsort(np.where(okv, cost, np.inf))[:3]
         fine = np.arange(-c.coarse_step, c.coarse_step + 1e-9, c.fine_step)
         refined = np.concatenate([_shifted(cands[i][None], fine) for i in order if okv[i]])
-        ar, _, okr = _verdict(model, frame, prior, refined, half_span, sc, c.margin, c.prior_margin)
+        ar, _, okr, *_ = _verdict(model, frame, prior, refined, half_span, sc, c.margin, aim_margin, slack)
         costr = np.where(okr, _cost(policy_tcp, refined, c), np.inf)
         k = int(np.argmin(costr))
         if np.isfinite(costr[k]):
@@ -151,8 +181,8 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
         pose = np.asarray(pose, dtype=np.float64)
         # With nothing found nearby, a proposal need only be stable and accepted (no margin).
         strict = best is not None and not (prefer_proposal and intent and intent[0])
-        margins = (c.margin, c.prior_margin) if strict else (1.0, 1.0)
-        ap, _, okp = _verdict(model, frame, prior, pose[None], half_span, sc, *margins)
+        margins = (c.margin, aim_margin, slack) if strict else (1.0, 1.0, None if success is None else c.fitness_margin)
+        ap, _, okp, *_ = _verdict(model, frame, prior, pose[None], half_span, sc, *margins)
         n_cands += 1
         if not okp[0]:
             continue
@@ -183,7 +213,7 @@ def route_override(model: ObjectModel, policy_tcp: np.ndarray, half_span: float,
     if shift < min_shift:
         return None
     frame = ObjectFrame.from_model(model)
-    a, _, ok = _verdict(model, frame, prior, pose[None], half_span, sc, c.margin, c.prior_margin)
+    a, _, ok, *_ = _verdict(model, frame, prior, pose[None], half_span, sc, c.margin, c.prior_margin)
     if not ok[0]:
         return None
     cost_ = float(_cost(np.asarray(policy_tcp, dtype=np.float64), pose[None], c)[0])
@@ -215,16 +245,34 @@ def _shifted(poses: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     return out
 
 
-def _at_prior(poses: np.ndarray, frame: ObjectFrame, model: ObjectModel, prior: GraspPrior) -> np.ndarray:
-    """Each pose moved (in the hand's plane) to the prior's median offsets from the object's centre."""
+def _at_prior(poses: np.ndarray, frame: ObjectFrame, model: ObjectModel, prior: GraspPrior) -> np.ndarray | None:
+    """Each pose moved (in the hand's plane) to where the task's grasps lie: the success model's
+    peak (:meth:`.success_model.SuccessModel.peak`), else the prior's median offsets from the
+    object's centre; on a view that sees one end of a long object only, that far from the end
+    along its axis. ``None`` where the view measures neither."""
+    success = prior.success_model
+    peak = success.peak() if success is not None else {}
     y = poses[:, :2, 1] / np.maximum(np.linalg.norm(poses[:, :2, 1], axis=1, keepdims=True), 1e-9)
     x = np.stack([-y[:, 1], y[:, 0]], -1)
-    sign = np.sign(x @ frame.major + 1e-12) if (prior.signed and frame.polarity) else 1.0
-    d = x * (prior.across[0] * frame.half_extent(x, model) * sign)[:, None]
-    d += y * (prior.along[0] * frame.half_extent(y, model))[:, None]
     out = poses.copy()
-    out[:, :2, 3] = frame.center + d
-    return out
+    if model.complete or frame.measurable:
+        across, along = peak.get("across", prior.across[0]), peak.get("along", prior.along[0])
+        sign = np.sign(x @ frame.major + 1e-12) if (prior.signed and frame.polarity) else 1.0
+        d = x * (across * frame.half_extent(x, model) * sign)[:, None]
+        d += y * (along * frame.half_extent(y, model))[:, None]
+        out[:, :2, 3] = frame.center + d
+        return out
+    for end, side in (("bright", 1), ("dark", 0)):
+        want = peak.get(f"from_{end}", prior.ends.get(end, (np.nan,))[0])
+        if not (frame.polarity and frame.ends[side] and np.isfinite(want)):
+            continue
+        # Along the long axis to ``want`` from the end; across it to the visible points' middle.
+        t = frame.span[1] - want if end == "bright" else frame.span[0] + want
+        minor = np.array([-frame.major[1], frame.major[0]])
+        rel = poses[:, :2, 3] - frame.center
+        out[:, :2, 3] += np.outer(t - rel @ frame.major, frame.major) - np.outer(rel @ minor, minor)
+        return out
+    return None
 
 
 def _aligning_turns(frame: ObjectFrame, model: ObjectModel, tcp: np.ndarray, prior: GraspPrior | None,

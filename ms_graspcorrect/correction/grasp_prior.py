@@ -2,20 +2,21 @@
 
 This is the offline stand-in for what a VLM reads from the instruction (the paper's grasp-guided
 prompting): a peg is held behind its centre for an insertion, a cube at its centre for a stack.
-The object's frame comes from perception only (:class:`ObjectFrame`, from an
-:class:`~.stability.ObjectModel`): the sides of the minimum-area rectangle of the visible points
-seen along the approach, their extents, the shape's symmetry (round, square: 90 deg, elongated: 180 deg) and,
-where the two ends of the long axis differ in brightness (a peg's coloured head), its polarity.
+The object's frame comes from perception only (:class:`~.object_frame.ObjectFrame`, from one view
+or, where it cuts the object off, from earlier frames too: :mod:`.wide_view`).
 
-A grasp is described by three features in that frame:
+A grasp is described by these features in that frame:
 
 - ``yaw``: the closing axis' angle to the long axis, modulo the symmetry's period (and the
   jaws' own 180 deg);
 - ``across``: the TCP's offset from the object's centre across the closing line (along the
-  fingers' width), over the object's half-extent that way; signed toward the brighter end when
-  the polarity is known, else its absolute value;
+  fingers' width), over the object's half-extent that way; signed toward the object's polar end
+  (the brighter or the wider one) when the polarity is known, else its absolute value;
 - ``along``: the absolute offset along the closing axis over the half-extent that way (the
-  closing jaws centre the object along it, so the prior on it is loose).
+  closing jaws centre the object along it, so the prior on it is loose);
+- ``from_dark``, ``from_bright``: the distance (m) along the long axis from its dark (-major) and
+  bright (+major) end, where the views see that end (NaN elsewhere). On a view that sees one end
+  of a long object only, its centre is unknown and these are all the prior checks besides the yaw.
 
 :func:`fit_prior` fits each feature's median and a tolerance from demonstration grasps, in one of
 two ways:
@@ -29,8 +30,13 @@ two ways:
   their deviations from it (at least :data:`MIN_TOLERANCE`), with no floor: how far from the
   task's grasp the task was still solved.
 
-:meth:`GraspPrior.accepts` tells whether a grasp lies inside. Priors are small JSON files (``GraspPrior.save`` / ``load``); the package ships one per
-task in ``ms_graspcorrect/correction/priors/`` (``ms-graspcorrect-fit-prior`` made them).
+``ms-graspcorrect-fit-prior --outcomes`` does neither alone: it fits the spread prior on the
+successes (its floors the bounds of last resort) and a **success model** on every attempt
+(:func:`.success_model.fit_with_outcomes`), which the gate reads (:mod:`.grasp_choice`).
+
+:meth:`GraspPrior.accepts` tells whether a grasp lies inside. Priors are small JSON files
+(``GraspPrior.save`` / ``load``); the package ships one per task in
+``ms_graspcorrect/correction/priors/`` (``ms-graspcorrect-fit-prior`` made them, docs/hook.md).
 """
 
 from __future__ import annotations
@@ -43,193 +49,24 @@ from pathlib import Path
 
 import numpy as np
 
+from .object_frame import ObjectFrame
 from .stability import ObjectModel
 
 PRIOR_DIR = Path(__file__).parent / "priors"
-#: Tolerance floors: a demonstration set that always grasps the same way still admits these.
+#: Tolerance floors: a demonstration set that always grasps the same way still admits these; with
+#: a success model they are the bounds of last resort (a grasp outside is corrected whatever the
+#: model predicts). ``end``: 1.5 cm either way from a long object's seen end (PegInsertionSide-v1's
+#: reference grasp, half a half-length from the tail, lies 4.25-6.25 cm from it as the pegs vary).
 #: ``yaw``: with the Panda pads' 49 deg friction cone a grasp turned 30 deg still holds, and a
 #: policy that re-aligns from the object's observed pose absorbs the turn (12 deg re-grasped
 #: grasps that held; checked on development seeds, docs/results.md). ``along`` is loose: closing jaws push the object to their centre that way, so an offset along
 #: the closing axis only matters once the object no longer fits between the open jaws.
-FLOORS = dict(yaw=30.0, across=0.25, along=1.0)
+FLOORS = dict(yaw=30.0, across=0.25, along=1.0, end=0.015)
 #: Outcome-fitted tolerances: this quantile of the successful attempts' deviations, at least these.
 OUTCOME_QUANTILE = 0.9
-MIN_TOLERANCE = dict(yaw=5.0, across=0.05, along=0.1)
-
-
-@dataclass
-class ObjectFrame:
-    """The object's frame in the horizontal plane, from its visible points."""
-
-    center: np.ndarray  # (2,) world xy: the centre of the extents along the axes
-    major: np.ndarray  # (2,) unit; toward the brighter end when ``polarity`` is set
-    extents: np.ndarray  # (2,) full extents along major and minor (m)
-    period_deg: float | None  # yaw symmetry: None (round), 90 (square), 180 (elongated)
-    polarity: bool
-    #: The centre and size come from a circle fitted to a round object's visible rim, so they hold
-    #: (and offsets from the centre can be measured) on a view that does not show the whole object
-    #: (a finger over a cup's edge).
-    circle: bool = False
-
-    @classmethod
-    def from_model(cls, model: ObjectModel, brightness_gap: float = 8.0) -> ObjectFrame:
-        import cv2
-
-        xy = model.points[:, :2]
-        # The minimum-area rectangle of the points seen along the approach: its sides are the
-        # object's axes (principal axes are arbitrary for a square's points).
-        (cx, cy), (w, h), ang = cv2.minAreaRect(xy.astype(np.float32))
-        axes = _face_axes(model, ang)
-        if axes is not None:
-            # A non-convex outline of straight faces at right angles (a cross): its faces are
-            # its axes. Its minimum-area rectangle is not: a cross's is turned 45 deg.
-            ang = axes
-            u = np.array([np.cos(np.radians(ang)), np.sin(np.radians(ang))])
-            v = np.array([-u[1], u[0]])
-            pu, pv = xy @ u, xy @ v
-            w, h = float(np.ptp(pu)), float(np.ptp(pv))
-            c = u * (pu.max() + pu.min()) / 2 + v * (pv.max() + pv.min()) / 2
-            cx, cy = float(c[0]), float(c[1])
-        if w < h:
-            w, h, ang = h, w, ang + 90.0
-        major = np.array([np.cos(np.radians(ang)), np.sin(np.radians(ang))])
-        center, extents = np.array([cx, cy], dtype=np.float64), np.array([w, h], dtype=np.float64)
-        aspect = extents[0] / max(extents[1], 1e-4)
-        # Round: a disc's outer outline keeps one distance from the centre (a square's corners
-        # reach 1.41 times its sides' middles) and it fills its convex hull (a cross does not).
-        r = np.linalg.norm(xy - center, axis=1)
-        outer = r[model.edge] if model.edge.any() else r
-        outer = outer[outer >= 0.7 * outer.max()]
-        spread = float(outer.std() / max(outer.mean(), 1e-6))
-        try:
-            hull = cv2.contourArea(cv2.convexHull(xy.astype(np.float32)))
-        except cv2.error:
-            hull = 0.0
-        solid = model.area / hull if hull > 0 else 0.0
-        roundish = aspect < 1.15 and spread < 0.06 and solid > 0.85
-        period = None if roundish else (90.0 if aspect < 1.15 else 180.0)
-        # A round body's visible rim gives its centre and size: on a cut-off view (a finger over a
-        # cup's edge), where the extents are those of a part, and on a mug, whose rectangle takes in
-        # the handle.
-        rim = _rim_circle(model)
-        handle = _handle_direction(model, *rim) if rim is not None else None
-        if rim is not None:
-            period = None if handle is None else 180.0
-        lum = model.colors @ np.array([0.299, 0.587, 0.114])
-        side = ((xy - center) @ major) > 0
-        polarity = False
-        if period == 180.0 and side.any() and (~side).any():
-            gap = float(lum[side].mean() - lum[~side].mean())
-            polarity = abs(gap) >= brightness_gap
-            if gap < 0:
-                major = -major
-        circle = rim is not None
-        if circle:
-            center, extents = rim[0], np.array([2 * rim[1], 2 * rim[1]])
-        if handle is not None:  # a mug: its axis points to the handle, which tells its two ends apart
-            major, polarity = handle, True
-        return cls(center, major, extents, period, polarity, circle)
-
-    def half_extent(self, direction: np.ndarray, model: ObjectModel) -> np.ndarray:
-        """(K,) half the visible points' extent along each unit xy ``direction`` (K, 2) (a fitted
-        rim's radius for a ``circle`` frame)."""
-        if self.circle:
-            return np.full(len(direction), self.extents[0] / 2)
-        proj = (model.points[:, :2] - self.center) @ direction.T  # (N, K)
-        return np.maximum((proj.max(0) - proj.min(0)) / 2, 1e-3)
-
-
-def _rim_circle(model: ObjectModel, min_points: int = 20, band: float = 0.05, max_gap_deg: float = 25.0,
-                min_arc_deg: float = 180.0) -> tuple[np.ndarray, float] | None:
-    """(centre (2,), radius) of a round object's outer rim from its visible outline, or ``None``.
-
-    A circle is fitted to the outline's points (algebraically), again to those not past 1.15 times
-    their median distance from it (a mug's handle drops out), and again to those within ``band`` of
-    the outer radius (the 85th percentile: a cup's inner rim drops out). The result is used only when
-    those rim points run on continuously (no gap over ``max_gap_deg`` but the two largest: where
-    the image's border or a finger cuts the rim) over at least ``min_arc_deg``; a box's outline
-    meets such a circle only at its corners, and a handle or a straight side leaves it."""
-
-    def fit(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        a = np.c_[2 * xy, np.ones(len(xy))]
-        sol, *_ = np.linalg.lstsq(a, (xy ** 2).sum(1), rcond=None)
-        return sol[:2], np.linalg.norm(xy - sol[:2], axis=1)
-
-    xy = model.points[model.edge, :2].astype(np.float64)
-    if len(xy) < min_points:
-        return None
-    center, d = fit(xy)
-    inside = d <= 1.15 * np.median(d)  # a handle's outline is not the rim
-    if inside.sum() >= min_points:
-        center, _ = fit(xy[inside])
-        d = np.linalg.norm(xy - center, axis=1)
-    else:
-        inside = np.ones(len(xy), bool)
-    outer = np.percentile(d[inside], 85)
-    rim = inside & (np.abs(d - outer) <= band * outer)
-    if rim.sum() < min_points:
-        return None
-    center, d_rim = fit(xy[rim])
-    radius = float(np.median(d_rim))
-    d = np.linalg.norm(xy - center, axis=1)
-    on = np.abs(d - radius) <= band * radius
-    if radius <= 0 or on.sum() < min_points:
-        return None
-    ang = np.sort(np.degrees(np.arctan2(xy[on, 1] - center[1], xy[on, 0] - center[0])))
-    gaps = np.sort(np.diff(np.r_[ang, ang[0] + 360.0]))[::-1]
-    if len(gaps) < 3 or gaps[2] > max_gap_deg or 360.0 - gaps[0] - gaps[1] < min_arc_deg:
-        return None
-    return center, radius
-
-
-def _handle_direction(model: ObjectModel, center: np.ndarray, radius: float, beyond: float = 1.2,
-                      min_points: int = 6, max_spread_deg: float = 30.0) -> np.ndarray | None:
-    """(2,) unit xy direction from a round body's centre to its handle, or ``None``.
-
-    A handle is a part of the outline that reaches past ``beyond`` times the rim's radius, on one
-    side: at least ``min_points`` outline points there, within ``max_spread_deg`` (circular standard
-    deviation) of their mean direction."""
-    xy = model.points[model.edge, :2].astype(np.float64) - center
-    d = np.linalg.norm(xy, axis=1)
-    out = xy[d > beyond * radius] / d[d > beyond * radius, None]
-    if len(out) < min_points:
-        return None
-    mean = out.mean(0)
-    r = float(np.linalg.norm(mean))
-    if r <= 0 or math.degrees(math.sqrt(max(-2 * math.log(min(r, 1.0)), 0.0))) > max_spread_deg:
-        return None
-    return mean / r
-
-
-def _face_axes(model: ObjectModel, rect_deg: float, min_gain: float = 1.3, bin_m: float = 0.001) -> float | None:
-    """The angle (deg, mod 90) of the outline's faces when they are not the minimum-area
-    rectangle's sides (``rect_deg``), else ``None``.
-
-    Seen in its own frame, a shape of faces at right angles has its outline's points on few lines
-    of constant x or y. The turn (0.5 deg steps) at which the outline's coordinates pile up most
-    on a ``bin_m`` grid is taken when they pile up ``min_gain`` times more than along the
-    rectangle's sides: a cross, whose minimum-area rectangle is turned 45 deg from its arms. A
-    box's faces are its rectangle's sides; a round outline piles up nowhere."""
-    edge = model.points[model.edge, :2].astype(np.float64)
-    if len(edge) < 12:
-        return None
-
-    def piles(deg: np.ndarray) -> np.ndarray:
-        r = np.radians(deg)
-        u = np.stack([np.cos(r), np.sin(r)], -1)
-        out = np.zeros(len(r))
-        for axis in (u, np.stack([-u[:, 1], u[:, 0]], -1)):
-            bins = np.floor((edge @ axis.T) / bin_m).astype(np.int64)
-            bins -= bins.min(0)
-            out += [float((np.bincount(bins[:, k]) ** 2).sum()) for k in range(len(r))]
-        return out
-
-    turns = np.arange(0.0, 90.0, 0.5)
-    score = piles(turns)
-    best = int(np.argmax(score))
-    if score[best] < min_gain * float(piles(np.array([rect_deg]))[0]):
-        return None
-    return float(turns[best])
+MIN_TOLERANCE = dict(yaw=5.0, across=0.05, along=0.1, end=0.005)
+#: The ends' tolerance (m from the end seen) is fitted from this many samples at least.
+MIN_END_SAMPLES = 5
 
 
 def grasp_features(frame: ObjectFrame, model: ObjectModel, poses: np.ndarray) -> dict[str, np.ndarray]:
@@ -248,7 +85,8 @@ def grasp_features(frame: ObjectFrame, model: ObjectModel, poses: np.ndarray) ->
     ang = np.degrees(np.arctan2(y[:, 1], y[:, 0]) - math.atan2(frame.major[1], frame.major[0]))
     period = frame.period_deg or 180.0
     yaw = np.mod(ang, min(period, 180.0))
-    return dict(yaw=yaw, across=across, along=along)
+    from_dark, from_bright = frame.from_ends(poses[:, :2, 3])
+    return dict(yaw=yaw, across=across, along=along, from_dark=from_dark, from_bright=from_bright)
 
 
 @dataclass
@@ -269,26 +107,46 @@ class GraspPrior:
     source: str = ""
     tolerance_from: str = "spread"  # or "outcomes" (see the module docstring)
     notes: dict = field(default_factory=dict)
+    #: (median m, tolerance m) of the grasp's distance from the long axis' dark and bright end
+    #: (``from_dark``, ``from_bright``), checked where the view sees that end but not the whole
+    #: object; from views that saw the end.
+    ends: dict = field(default_factory=dict)
+    #: The success model fitted from labelled attempts (:mod:`.success_model`), or empty.
+    success: dict = field(default_factory=dict)
 
     def accepts(self, features: dict[str, np.ndarray], frame: ObjectFrame, complete: bool = True,
-                scale: float = 1.0) -> np.ndarray:
+                scale: float = 1.0, aim: dict | None = None) -> np.ndarray:
         """(K,) whether each grasp lies inside the prior (for an object of ``frame``'s shape), with
-        the tolerances times ``scale`` (a correction aims well inside: ``scale < 1``).
+        the tolerances times ``scale`` (a correction aims well inside: ``scale < 1``), around the
+        medians or, for the features ``aim`` names, around those values (a success model's peak).
 
         Where the view is not ``complete`` (the object runs out of the image or behind the
         hand) and the frame was not fitted to a round object's visible rim, the offsets are
         measured on a part of the object only and are not checked: only the yaw is."""
+        aim = aim or {}
         ok = np.ones(len(features["yaw"]), bool)
-        if complete or frame.circle:
+        if complete or frame.measurable:
             across = features["across"] if (self.signed and frame.polarity) else np.abs(features["across"])
-            mean = self.across[0] if (frame.polarity or not self.signed) else abs(self.across[0])
+            mean = aim.get("across", self.across[0])
+            mean = mean if (frame.polarity or not self.signed) else abs(mean)
             ok &= np.abs(across - mean) <= scale * self.across[1]
-            ok &= np.abs(features["along"] - self.along[0]) <= scale * self.along[1]
+            ok &= np.abs(features["along"] - aim.get("along", self.along[0])) <= scale * self.along[1]
+        else:  # one end of the long axis seen: the distance from it
+            for end, (med, tol) in self.ends.items():
+                v = np.asarray(features.get(f"from_{end}", np.nan), dtype=np.float64)
+                ok &= ~(np.isfinite(v) & (np.abs(v - aim.get(f"from_{end}", med)) > scale * tol))
         if self.yaw is not None and frame.period_deg is not None:
             period = min(frame.period_deg, self.yaw_period, 180.0)
-            diff = np.abs(np.mod(features["yaw"] - self.yaw[0] + period / 2, period) - period / 2)
+            diff = np.abs(np.mod(features["yaw"] - aim.get("yaw", self.yaw[0]) + period / 2, period) - period / 2)
             ok &= diff <= scale * self.yaw[1]
         return ok
+
+    @property
+    def success_model(self):
+        """The :class:`~.success_model.SuccessModel` fitted with the prior, or ``None``."""
+        from .success_model import SuccessModel
+
+        return SuccessModel.from_dict(self.success) if self.success else None
 
     def save(self, path: str | Path) -> Path:
         path = Path(path)
@@ -305,6 +163,7 @@ class GraspPrior:
             data = json.loads(path.read_text())
             for k in ("across", "along"):
                 data[k] = tuple(data[k])
+            data["ends"] = {k: tuple(v) for k, v in data.get("ends", {}).items()}
             if data.get("yaw") is not None:
                 data["yaw"] = tuple(data["yaw"])
             return cls(**data)
@@ -322,12 +181,18 @@ def packaged_prior(task: str) -> GraspPrior | None:
 
 def resolve_prior(spec, task: str | None) -> GraspPrior | None:
     """``CorrectionConfig.grasp_prior``: ``None``, ``"auto"`` (the packaged one for the task, if
-    any), a path, or a :class:`GraspPrior`."""
+    any), a JSON path, a folder holding ``<task>.json`` (``ms-graspcorrect-fit-prior --out``), or a
+    :class:`GraspPrior`."""
     if spec is None or isinstance(spec, GraspPrior):
         return spec
     if spec == "auto":
         return packaged_prior(task) if task else None
     path = Path(spec)
+    if path.is_dir():
+        if not (path / f"{task}.json").is_file():
+            raise FileNotFoundError(f"no grasp prior for {task} in {path} (fit one with ms-graspcorrect-fit-prior "
+                                    f"--tasks {task} --out {path})")
+        path = path / f"{task}.json"
     if not path.is_file():
         raise FileNotFoundError(f"grasp prior file not found: {path} (fit one with ms-graspcorrect-fit-prior)")
     return GraspPrior.load(path)
@@ -350,10 +215,10 @@ def fit_prior(samples: list[tuple[ObjectModel, np.ndarray]], task: str, source: 
     if not samples:
         raise ValueError(f"no successful demonstration grasps to fit a prior for {task} from")
     feats, frames, complete = [], [], []
-    for model, tcp in samples:
-        frame = ObjectFrame.from_model(model)
+    for model, tcp, *given in samples:
+        frame = given[0] if given and given[0] is not None else ObjectFrame.from_model(model)
         frames.append(frame)
-        complete.append(model.complete or frame.circle)
+        complete.append(model.complete or frame.measurable)
         feats.append({k: float(v[0]) for k, v in grasp_features(frame, model, tcp[None]).items()})
     # The offsets only from views that saw the whole object (a cut-off view's centre is not the
     # object's); signed when most of those saw which end is which (then only from those).
@@ -391,6 +256,12 @@ def fit_prior(samples: list[tuple[ObjectModel, np.ndarray]], task: str, source: 
         med = 0.0 if (by_outcome and unsigned) else float(np.median(v))
         return round(med, 4), round(tolerance(v - med, name), 4)
 
+    ends = {}
+    for end in ("dark", "bright"):
+        v = np.array([f[f"from_{end}"] for f in feats if np.isfinite(f[f"from_{end}"])])
+        if len(v) >= MIN_END_SAMPLES:
+            med = float(np.median(v))
+            ends[end] = (round(med, 4), round(tolerance(v - med, "end"), 4))
     kinds = dict(Counter(str(f.period_deg) for f in frames))
     notes = dict(symmetry_counts=kinds, complete_views=len(whole) if any(complete) else 0, polar_views=len(polar))
     if by_outcome:
@@ -400,4 +271,4 @@ def fit_prior(samples: list[tuple[ObjectModel, np.ndarray]], task: str, source: 
         notes.update(floors=FLOORS)
     return GraspPrior(task=task, yaw=yaw, yaw_period=period, across=stat(across, "across", not signed),
                       along=stat(along, "along", True), signed=signed, samples=len(samples), source=source,
-                      tolerance_from="outcomes" if by_outcome else "spread", notes=notes)
+                      tolerance_from="outcomes" if by_outcome else "spread", notes=notes, ends=ends)

@@ -8,10 +8,12 @@ policy commands open jaws to close around a movable object seen between them by 
    (:mod:`.snapshots`: the whole simulator state, or only the arm's joints; no rendering until a
    grasp), then the state is put back;
 2. **target and object**: the object between the jaws (:mod:`.target`), back-projected from
-   o_t(g)-W (:class:`~.stability.ObjectModel`);
+   o_t(g)-W (:class:`~.stability.ObjectModel`); where that view cuts it off, its frame (centre,
+   axes, which end is which) also from earlier frames (:mod:`.wide_view`);
 3. **keep or correct** (:mod:`.grasp_choice`): the policy's grasp is scored by the stability model
-   (:mod:`.stability`) and the task's grasp prior (:mod:`.grasp_prior`); a stable grasp the prior
-   accepts is kept. Otherwise the detection stage (:class:`~ms_graspcorrect.detection.GraspDetector`)
+   (:mod:`.stability`), the task's grasp prior (:mod:`.grasp_prior`) and, where the prior has
+   one, its success model (:mod:`.success_model`); a stable grasp the prior accepts and from
+   which the task is predicted to succeed nearly as well as from its best grasp is kept. Otherwise the detection stage (:class:`~ms_graspcorrect.detection.GraspDetector`)
    and the action route (``geometric`` from its 3D contacts, ``gcbc`` from the goal image; :mod:`.proposal`) propose
    a grasp, taken when stable and well inside the prior (``correction="gated"``), else the nearest
    stable grasp is (``oracle``: the task's reference grasp, for evaluation, unscored);
@@ -49,17 +51,18 @@ from ms_graspcorrect.kinematics import PandaIK
 from .config import CorrectionConfig
 from .control import check_control_mode, control_action
 from .execution import check_correction, plan_regrasp
-from .grasp_choice import choose_grasp, gate_on_frame, route_override
+from .grasp_choice import ChoiceConfig, choose_grasp, gate_on_frame, route_override
 from .grasp_prior import ObjectFrame, resolve_prior
 from .proposal import compose_goal, route_proposal
 from .records import CorrectionRecord, RecordWriter
 from .routes import ActionRoute, make_route
 from .second_look import follow_object, object_rise
-from .shadow import ShadowScene, pre_grasp_frame
+from .shadow import ShadowScene, frame_steps_back, pre_grasp_frame
 from .snapshots import SnapshotRing
 from .stability import ObjectModel
 from .target import grasp_target, task_id
 from .trigger import GraspTrigger, TriggerConfig, grasp_limit
+from .wide_view import WIDE_STEPS, look_back
 
 class GraspCorrect(gym.Wrapper):
     """Wrap a ManiSkill Panda env (panda_wristcam, any obs mode) so that its policy's grasps are
@@ -92,7 +95,7 @@ class GraspCorrect(gym.Wrapper):
         self.prior = resolve_prior(c.grasp_prior, task_id(u))
         self.trigger = GraspTrigger(TriggerConfig(c.close_below, c.open_above, c.min_pixels))
         self.ik = PandaIK(device=u.device)
-        self.snapshots = SnapshotRing(env, c.snapshot, c.window)
+        self.snapshots = SnapshotRing(env, c.snapshot, c.window, max(WIDE_STEPS) if c.whole_view else 0)
         self.snapshot = self.snapshots.kind
         self.shadow = ShadowScene(env, HAND_CAMERA, self.snapshots.kind)
         self._episode = -1
@@ -253,7 +256,7 @@ class GraspCorrect(gym.Wrapper):
         if c.keep_from_grasp_frame and self._kept_at_grasp_frame(b, rec, frame, target_id, t0):
             return None
         # Frames: o_t(g) is the trigger's; o_t(g)-W from the oldest snapshot in the ring.
-        rec.pre_frame_steps = len(self.snapshots) - 1
+        rec.pre_frame_steps = self.snapshots.window_steps
         pre, tcp_pre, rec.pre_frame_from = pre_grasp_frame(self.env, self.snapshots, self.shadow, b, c.pre_frame == "shadow")
         rec.images.update(pre_grasp=pre.rgb[0], grasp=frame.rgb[0])
         tcp = u.agent.tcp.pose.to_transformation_matrix()[b].cpu().numpy().astype(np.float64)
@@ -266,6 +269,7 @@ class GraspCorrect(gym.Wrapper):
         t0 = time.perf_counter()
         half_span = float(u.agent.robot.get_qpos()[b, -2:].mean())
         model = ObjectModel.before_grasp(view, pre.segmentation[0], robot_segmentation_ids(self.env), tcp)
+        whole = self._whole_view(b, rec, model, target_id, tcp) if c.whole_view else None
         self._stage(rec, "perception", t0)
         base_m = base.to_transformation_matrix()[b].cpu().numpy().astype(np.float64)
         stages = dict(b=b, frame=frame, pre=pre, view=view, tcp=tcp, tcp_pre=tcp_pre, base_m=base_m, target_id=target_id)
@@ -290,7 +294,8 @@ class GraspCorrect(gym.Wrapper):
                 intent = self.route.needs_goal_image or (vlm and not rec.detection_fallback)
                 return [] if pose is None else [(self.route.name, pose, intent)]
 
-            choice = choose_grasp(model, tcp, half_span, self.prior, proposals=proposals, prefer_proposal=prefer)
+            choice = choose_grasp(model, tcp, half_span, self.prior, proposals=proposals, prefer_proposal=prefer,
+                                  frame=whole, config=ChoiceConfig(fitness_margin=c.fitness_margin))
             fallback = rec.reason if rec.detection_fallback and rec.reason else ""
             rec.policy_grasp, rec.chosen_grasp = choice.policy, choice.chosen or None
             rec.reason = choice.reason + (f"; {fallback}" if fallback else "")
@@ -330,10 +335,18 @@ class GraspCorrect(gym.Wrapper):
                                         c.settle_steps, c.close_steps, c.release_steps)
         self._stage(rec, "plan", t0)
         if c.look_again and self.route.name != "oracle":
-            frame_pre = frame_pre if frame_pre is not None else ObjectFrame.from_model(model)
-            self._look[b] = dict(at=backed_off, frame=frame_pre, whole=model.complete,
+            frame_pre = frame_pre if frame_pre is not None else (whole or ObjectFrame.from_model(model))
+            self._look[b] = dict(at=backed_off, frame=frame_pre, whole=model.complete or frame_pre.measurable,
                                  corrected=corrected, tcp=tcp, target_id=target_id, grip=grip)
         return plan
+
+    def _whole_view(self, b: int, rec: CorrectionRecord, model: ObjectModel, target_id: int, tcp: np.ndarray):
+        """The object's frame, from earlier frames too where o_t(g)-W cuts the object off (:mod:`.wide_view`)."""
+        w, shadow = rec.pre_frame_steps, self.config.pre_frame == "shadow"
+        frame, k = look_back(lambda k: frame_steps_back(self.env, self.snapshots, self.shadow, b, shadow, w + k),
+                             target_id, robot_segmentation_ids(self.env), tcp, model, min_pixels=self.config.min_pixels)
+        rec.whole_view_steps = None if k is None else w + k
+        return frame
 
     def _look_again(self, b: int) -> None:
         """The second look once the hand has backed off (:func:`.second_look.follow_object`)."""

@@ -44,6 +44,7 @@ class CorrectionRecord:
     executed_steps: int = 0
     pre_frame_steps: int = 0  # how many steps before t(g) the pre-grasp frame is (W, or fewer early on)
     pre_frame_from: str = ""  # "shadow" (a twin env rendered it) or "restore" (this env was rewound)
+    whole_view_steps: int | None = None  # steps before t(g) of the earlier frame the object's frame came from (wide_view)
     look_again: dict | None = None  # the second look once backed off: the object's move, and whether the grasp followed it
     images: dict = field(default_factory=dict, repr=False)  # name -> RGB array (not serialised)
 

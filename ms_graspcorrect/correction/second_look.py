@@ -6,7 +6,9 @@ it. With the hand backed off and held open (``CorrectionConfig.release_steps``),
 renders the object again; when both views show the whole object (or its rim), the object's move
 between its two frames (:class:`~.grasp_prior.ObjectFrame`: the centre's shift and, for a
 non-round object, the smallest turn its symmetry allows) carries the corrected grasp along, and
-the rest of the re-grasp is planned again from where the hand is.
+the rest of the re-grasp is planned again from where the hand is. When the grasp was chosen on a
+whole frame but the hand's view now sees a part of the object (a finger over a ring's wall), what
+it sees is registered onto the whole frame's points (2-D ICP, :func:`registered_motion`) instead.
 """
 
 from __future__ import annotations
@@ -27,8 +29,8 @@ def follow_object(env, ik, config, b: int, look: dict):
     the object was seen, how far it moved (``shift_mm``, ``turn_deg``) and whether the grasp
     followed it; the plan (T, 8) replaces the rest of the correction's when it did.
 
-    ``look``: what the correction knew: the object's ``frame`` on o_t(g)-W and whether that view
-    was ``whole``, the ``corrected`` pose, the policy's ``tcp``, the ``target_id`` and the ``grip``
+    ``look``: what the correction knew: the object's ``frame`` (on o_t(g)-W, or an earlier frame
+    that saw it whole: :mod:`.wide_view`) and whether that frame was ``whole``, the ``corrected`` pose, the policy's ``tcp``, the ``target_id`` and the ``grip``
     (opening and closing commands)."""
     c = config
     frame = capture(env, [HAND_CAMERA])[HAND_CAMERA][b]
@@ -39,10 +41,17 @@ def follow_object(env, ik, config, b: int, look: dict):
     model = ObjectModel.before_grasp(ObjectView.from_frame(frame, mask), frame.segmentation[0],
                                      robot_segmentation_ids(env), look["tcp"])
     before, now = look["frame"], ObjectFrame.from_model(model)
-    shift, turn = object_motion(before, now)
+    whole = (model.complete or now.measurable) and (look["whole"] or before.measurable)
+    if whole:
+        shift, turn = object_motion(before, now)
+    else:  # a part of it seen now: register what is seen onto the object as it was seen whole
+        moved = registered_motion(before, model) if (look["whole"] or before.measurable) else None
+        if moved is None:
+            return rec, None, None
+        (shift, turn), whole = moved, True
+        rec["registered"] = True
     distance = float(np.linalg.norm(shift))
     rec.update(shift_mm=round(distance * 1000, 2), turn_deg=round(turn, 2))
-    whole = (model.complete or now.circle) and (look["whole"] or before.circle)
     moved = distance > c.look_again_shift or abs(turn) > c.look_again_turn_deg
     if not (whole and moved and distance <= c.max_shift):
         return rec, None, None
@@ -55,6 +64,49 @@ def follow_object(env, ik, config, b: int, look: dict):
         return rec, None, None
     rec["followed"] = True
     return rec, plan, corrected
+
+
+def register_2d(src: np.ndarray, dst: np.ndarray, iterations: int = 30, inlier: float = 0.004):
+    """Rigid 2-D ICP: (R (2, 2), t (2,), rms, inlier share) with ``R @ src + t`` onto ``dst``
+    (nearest neighbours with SciPy's cKDTree, Kabsch on the pairs within ``inlier`` m)."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(dst)
+    r, t = np.eye(2), np.zeros(2)
+    for _ in range(iterations):
+        moved = src @ r.T + t
+        d, j = tree.query(moved)
+        keep = d <= max(inlier, float(np.percentile(d, 80)))
+        a, b = src[keep], dst[j[keep]]
+        ca, cb = a.mean(0), b.mean(0)
+        u, _, vt = np.linalg.svd((a - ca).T @ (b - cb))
+        rot = (u @ vt).T
+        if np.linalg.det(rot) < 0:
+            vt[-1] *= -1
+            rot = (u @ vt).T
+        r, t = rot, cb - rot @ ca
+    d, _ = tree.query(src @ r.T + t)
+    return r, t, float(np.sqrt(np.mean(d ** 2))), float(np.mean(d <= inlier))
+
+
+def registered_motion(before, model: ObjectModel, max_rms: float = 0.0025,
+                      min_inliers: float = 0.85) -> tuple[np.ndarray, float] | None:
+    """The object's move (shift of ``before.center`` (2,), turn deg) from its whole frame
+    ``before`` (:class:`~.object_frame.ObjectFrame`, with its points) to a view ``model`` that
+    sees a part of it: what is seen now, registered onto the points seen then (2-D ICP); ``None``
+    when it does not fit (rms over ``max_rms`` or under ``min_inliers`` of the points within 4 mm).
+    A ring's near wall hidden by a finger at the second look left 10 of 15 re-grasps on
+    InsertPeg-v2's development seeds following nothing, where the ring had moved 6-12 mm."""
+    if before.points is None or len(model.points) < 20:
+        return None
+    # now -> then, inverted: then -> now, ``p -> r p + t``
+    r, t, rms, share = register_2d(model.points[:, :2].astype(np.float64), np.asarray(before.points, dtype=np.float64))
+    if rms > max_rms or share < min_inliers:
+        return None
+    r_inv, t_inv = r.T, -r.T @ t
+    c = np.asarray(before.center, dtype=np.float64)
+    shift = r_inv @ c + t_inv - c
+    return shift, float(np.degrees(np.arctan2(r_inv[1, 0], r_inv[0, 0])))
 
 
 def object_top(view: ObjectView, min_pixels: int = 12) -> float | None:

@@ -67,15 +67,25 @@ class ShadowScene:
             self._twin = None
 
 
-def pre_grasp_frame(env, snapshots, shadow: ShadowScene, b: int, use_shadow: bool) -> tuple[CameraFrame, np.ndarray, str]:
-    """o_t(g)-W of env ``b`` (the ring's oldest snapshot), the TCP's 4x4 pose there, and how it
-    was rendered: ``"shadow"`` (in the twin) or ``"restore"`` (``env`` rewound and put back)."""
+def pre_grasp_frame(env, snapshots, shadow: ShadowScene, b: int, use_shadow: bool,
+                    state=None) -> tuple[CameraFrame, np.ndarray, str]:
+    """o_t(g)-W of env ``b`` (the ring's snapshot W steps back, or the snapshot ``state``), the
+    TCP's 4x4 pose there, and how it was rendered: ``"shadow"`` (in the twin) or ``"restore"``
+    (``env`` rewound and put back)."""
+    state = snapshots.oldest if state is None else state
     if use_shadow and shadow.available:
-        frame, tcp = shadow.render(snapshots.oldest)
+        frame, tcp = shadow.render(state)
         return frame[0], tcp.to_transformation_matrix()[0].cpu().numpy(), "shadow"
     u, now = env.unwrapped, snapshots.newest
-    snapshots.restore(snapshots.oldest)
+    snapshots.restore(state)
     frame = capture(env, [shadow.camera])[shadow.camera][b]
     tcp = u.agent.tcp.pose.to_transformation_matrix()[b].cpu().numpy()
     snapshots.restore(now)
     return frame, tcp, "restore"
+
+
+def frame_steps_back(env, snapshots, shadow: ShadowScene, b: int, use_shadow: bool, steps: int) -> CameraFrame | None:
+    """The hand camera's frame ``steps`` steps before the newest snapshot (as :func:`pre_grasp_frame`
+    renders it), or ``None`` when the ring does not reach back so far."""
+    state = snapshots.steps_back(steps)
+    return None if state is None else pre_grasp_frame(env, snapshots, shadow, b, use_shadow, state)[0]

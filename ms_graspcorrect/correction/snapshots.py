@@ -1,4 +1,5 @@
-"""The ring of simulator snapshots the hook renders o_t(g)-W from: one per step, the last W + 1."""
+"""The ring of simulator snapshots the hook renders o_t(g)-W from: one per step, the last W + 1
+(and ``extra`` more, for earlier frames: :mod:`.wide_view`)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ from collections import deque
 
 
 class SnapshotRing:
-    """Keeps the latest ``window + 1`` snapshots of ``env``'s state, of one ``kind``:
+    """Keeps the latest ``window + 1 + extra`` snapshots of ``env``'s state, of one ``kind``:
 
     - ``physx``: the CPU physics system's packed state (``PhysxCpuSystem.pack``, a few us a step),
       the whole scene exactly; on the GPU backend, which cannot pack, ``full`` instead;
@@ -14,14 +15,24 @@ class SnapshotRing:
     - ``robot``: the arm's joint positions only (the objects stay where they are).
     """
 
-    def __init__(self, env, kind: str, window: int):
+    def __init__(self, env, kind: str, window: int, extra: int = 0):
         self.env = env
         can_pack = callable(getattr(env.unwrapped.scene.px, "pack", None))
         self.kind = "full" if kind == "physx" and not can_pack else kind
-        self._states: deque = deque(maxlen=window + 1)
+        self.window = window
+        self._states: deque = deque(maxlen=window + 1 + extra)
 
     def __len__(self) -> int:
         return len(self._states)
+
+    @property
+    def window_steps(self) -> int:
+        """How many steps before the newest snapshot :attr:`oldest` is (W, or fewer early in an episode)."""
+        return min(len(self._states) - 1, self.window)
+
+    def steps_back(self, steps: int):
+        """The snapshot ``steps`` steps before the newest, or ``None`` when the ring does not reach back so far."""
+        return self._states[-1 - steps] if 0 <= steps < len(self._states) else None
 
     def clear(self) -> None:
         self._states.clear()
@@ -37,7 +48,8 @@ class SnapshotRing:
 
     @property
     def oldest(self):
-        return self._states[0]
+        """The snapshot W steps back (o_t(g)-W), or the oldest held when the episode is younger."""
+        return self._states[-1 - self.window_steps]
 
     @property
     def newest(self):

@@ -11,7 +11,8 @@ names the first that fails):
 1. ``nothing-between-jaws``: at least ``min_points`` object points lie in the slab;
 2. ``jaw-on-object``: neither open finger comes down on the object: its footprint (the pad's
    width, from the jaws' half-span outward by the finger's thickness) holds no more than
-   ``max_foot_points`` object points above the fingertips;
+   ``max_foot_points`` object points above the fingertips (or half the points a footprint full of
+   object would hold, where the view's interior was thinned: a peg seen close up);
 3. ``too-wide``: the contacts' width along y (outermost slab points) fits the jaws' span less a
    margin;
 4. ``not-antipodal``: at each jaw, the outline's direction at the first touch of each bin across
@@ -114,6 +115,9 @@ class ObjectModel:
     complete: bool = True  # the whole object is in view: its mask touches neither the image's border nor an occluder
     area: float = 0.0  # m^2 seen along the camera axis: each mask pixel's footprint at its depth
     hidden_edge: np.ndarray | None = None  # (N,) bool: the mask's boundary where a finger or the image's border cuts it
+    #: Interior points per m^2 of the layer: fewer than one a pixel where the interior was thinned
+    #: to ``max_interior`` points (a peg close up), so a finger's footprint holds fewer of them.
+    density: float = math.inf
 
     @classmethod
     def before_grasp(cls, view: ObjectView, segmentation: np.ndarray, robot_ids: np.ndarray, tcp: np.ndarray,
@@ -153,21 +157,29 @@ class ObjectModel:
         edge_px = layer & ~cv2.erode(l8, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE).astype(bool)
         # Outline pixels next to an occluder in front of the object (a finger over its edge) or
         # the image's border are where the view stops, not where the object does: hidden edges.
-        near_depth = float(np.percentile(view.depth[mask], 5))
         front = np.zeros_like(mask)
         if occluder is not None:
-            front = occluder & (view.depth > 0) & (view.depth < near_depth - 0.005)
+            # In front of the object where it meets it: nearer than the object's nearest pixel
+            # within 3 px (a global nearest depth missed a finger over a peg's far end, seen
+            # obliquely: the peg's near end was nearer than the finger).
+            nearest = cv2.erode(np.where(mask, view.depth, np.inf).astype(np.float32), np.ones((7, 7), np.uint8))
+            front = occluder & (view.depth > 0) & (view.depth < nearest - 0.003)
         stop = cv2.dilate(front.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
-        stop[:2], stop[-2:], stop[:, :2], stop[:, -2:] = True, True, True, True
+        stop[:4], stop[-4:], stop[:, :4], stop[:, -4:] = True, True, True, True  # an outline 3 px from the border may be cut
         hidden_px = edge_px & stop
         edge_px = edge_px & ~stop
         index = -np.ones(mask.shape, int)
         index[ys, xs] = np.arange(len(xs))
         e_idx = index[edge_px]
         h_idx = index[hidden_px]
-        i_idx = index[layer & ~edge_px & ~hidden_px]
+        interior = layer & ~edge_px & ~hidden_px
+        i_idx = index[interior]
+        fx, fy = float(view.intrinsic[0, 0]), float(view.intrinsic[1, 1])
+        interior_area = float((view.depth[interior].astype(np.float64) ** 2).sum() / (fx * fy))
+        density = math.inf
         if len(i_idx) > max_interior:
             i_idx = i_idx[np.linspace(0, len(i_idx) - 1, max_interior).astype(int)]
+            density = max_interior / max(interior_area, 1e-9)
         sel = np.r_[e_idx, h_idx, i_idx]
         pts = pts_all[sel]
         edge = np.zeros(len(sel), bool)
@@ -190,11 +202,10 @@ class ObjectModel:
         ring = cv2.dilate(m8, np.ones((3, 3), np.uint8)).astype(bool) & ~mask
         border = mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any()
         hidden = bool((ring & front).any())  # an occluder next to the mask and in front of the object
-        fx, fy = float(view.intrinsic[0, 0]), float(view.intrinsic[1, 1])
         area = float((view.depth[mask].astype(np.float64) ** 2).sum() / (fx * fy))
         ys, xs = ys[sel], xs[sel]
         return cls(pts, view.rgb[ys, xs].astype(np.float64), centroid, edge, tangent, straight,
-                   complete=not (border or hidden), area=area, hidden_edge=hidden_edge)
+                   complete=not (border or hidden), area=area, hidden_edge=hidden_edge, density=density)
 
 
 @dataclass
@@ -323,7 +334,11 @@ def assess(model: ObjectModel, poses: np.ndarray, half_span: float,
     ay = np.abs(qy)
     foot = ((np.abs(qx) <= c.pad_half_width) & (ay >= half_span + c.finger_clearance)
             & (ay <= half_span + c.finger_thickness) & (qz <= c.pad_half_length))
-    landed = np.maximum((foot & (qy > 0)).sum(1), (foot & (qy < 0)).sum(1)) > c.max_foot_points
+    # On a thinned interior a footprint full of object holds only density x area points: then half
+    # of that is landed on (a peg close up: 2.5 points in a whole footprint).
+    foot_area = 2 * c.pad_half_width * (c.finger_thickness - c.finger_clearance)
+    most = min(float(c.max_foot_points), 0.5 * model.density * foot_area)
+    landed = np.maximum((foot & (qy > 0)).sum(1), (foot & (qy < 0)).sum(1)) > most
 
     checks = [n >= c.min_points, ~landed, width <= 2 * half_span - c.width_margin, face_deg <= cone,
               patch >= c.min_patch, (overlap >= c.min_overlap) & tips_clear,

@@ -15,6 +15,8 @@ Conditions:
   when GCBC's is stable (``CorrectionConfig.gcbc_override_mm``);
 - ``with-policy-depth``: ``with``, the grasp depth kept from the policy instead of the contacts;
 - ``with-no-prior``: ``with`` without the task's grasp prior (the stability model alone);
+- ``with-no-fitness-gate``: ``with``, but a stable grasp inside the prior is kept whatever its
+  success model predicts (``fitness_margin=1``; the model still aims the corrections);
 - ``with-proposal``: the first round's hook, which always re-grasps where the detector proposes;
 - ``with-grasp-frame-gate``: ``with``, the gate first run on o_t(g), where a grasp it keeps is kept
   with no simulator state restored (``CorrectionConfig(keep_from_grasp_frame=True)``);
@@ -60,16 +62,19 @@ GCBC_OVERRIDE_MM = 10.0  # with-gcbc-override's bound (docs/gcbc.md)
 
 
 def condition_config(condition: str, checkpoint: str | None = None, log_dir: str | None = None,
-                     blocking: bool = False) -> tuple[CorrectionConfig, object] | None:
+                     blocking: bool = False, grasp_prior: str | None = None) -> tuple[CorrectionConfig, object] | None:
     """The hook's settings for a condition: (its config, a detection config or ``None`` for the
-    default detector), or ``None`` for ``without``."""
+    default detector), or ``None`` for ``without``. ``grasp_prior``: a prior file or a folder of
+    ``<task>.json`` priors in place of the packaged ones (the ``*-no-prior`` conditions use none)."""
     from ms_graspcorrect.evaluation.detection import ABLATIONS
 
     if condition == "without":
         return None
-    cfg = CorrectionConfig(compose_goal=False, log_dir=log_dir, blocking=blocking)
+    cfg = CorrectionConfig(compose_goal=False, log_dir=log_dir, blocking=blocking,
+                           grasp_prior="auto" if grasp_prior is None else str(grasp_prior))
     variants = {"with": {}, "with-no-prior": dict(grasp_prior=None), "with-proposal": dict(correction="proposal"),
                 "with-minimal": dict(correction="minimal"), "oracle": dict(route="oracle"),
+                "with-no-fitness-gate": dict(fitness_margin=1.0),
                 "with-policy-depth": dict(grasp_depth="policy"),
                 "with-grasp-frame-gate": dict(keep_from_grasp_frame=True), "with-restore": dict(pre_frame="restore")}
     if condition in variants:
@@ -86,15 +91,15 @@ def condition_config(condition: str, checkpoint: str | None = None, log_dir: str
     if condition.startswith("with-") and name in ABLATIONS:
         return cfg, ABLATIONS[name]
     raise ValueError(f"unknown condition {condition!r}: use without, with, oracle, with-gcbc, with-gcbc-no-prior, with-gcbc-override, with-policy-depth, "
-                     f"with-no-prior, with-proposal, with-minimal, with-grasp-frame-gate, with-restore or with-<{'|'.join(ABLATIONS)}>")
+                     f"with-no-prior, with-no-fitness-gate, with-proposal, with-minimal, with-grasp-frame-gate, with-restore or with-<{'|'.join(ABLATIONS)}>")
 
 
 def hook_for(env, condition: str, checkpoint: str | None = None, log_dir: str | None = None,
-             blocking: bool = False, selector=None) -> GraspCorrect | None:
+             blocking: bool = False, selector=None, grasp_prior: str | None = None) -> GraspCorrect | None:
     """The hook a condition wraps ``env`` in (``None`` for ``without``); ``selector``: a VLM
     selector for the detector (``detection.selectors.vlm_selector_from_cli``; share one across
     hooks, so that they share its failure breaker), else the offline one."""
-    spec = condition_config(condition, checkpoint, log_dir, blocking)
+    spec = condition_config(condition, checkpoint, log_dir, blocking, grasp_prior)
     if spec is None:
         return None
     cfg, detection = spec
@@ -155,9 +160,10 @@ class EpisodeRunner:
     that no episode pays for a scene's or a renderer's start."""
 
     def __init__(self, policy_dir: str = "results/policies", checkpoint: str | None = None,
-                 control_mode: str = "pd_joint_pos", blocking: bool = False, selector=None, fresh_scene: bool = False):
+                 control_mode: str = "pd_joint_pos", blocking: bool = False, selector=None, fresh_scene: bool = False,
+                 grasp_prior: str | None = None):
         self.policy_dir, self.checkpoint, self.control_mode = policy_dir, checkpoint, control_mode
-        self.blocking, self.selector, self.fresh_scene = blocking, selector, fresh_scene
+        self.blocking, self.selector, self.fresh_scene, self.grasp_prior = blocking, selector, fresh_scene, grasp_prior
         self.task, self.env, self.hooks, self.policies = None, None, {}, {}
 
     def run(self, job: tuple) -> dict:
@@ -170,7 +176,8 @@ class EpisodeRunner:
             self.task = task
             self.env = make_env(task, max_episode_steps=episode_steps(task), control_mode=self.control_mode)
         if cond not in self.hooks:
-            self.hooks[cond] = hook_for(self.env, cond, self.checkpoint, blocking=self.blocking, selector=self.selector)
+            self.hooks[cond] = hook_for(self.env, cond, self.checkpoint, blocking=self.blocking, selector=self.selector,
+                                        grasp_prior=self.grasp_prior)
         if pol not in self.policies:
             self.policies[pol] = load_policy(pol, self.env, task, self.policy_dir)
         return run_episode(self.env, self.hooks[cond], self.policies[pol], seed=1000 * s + i,
@@ -193,7 +200,8 @@ def jobs(tasks, policies, conditions, seed_sets, episodes, first_seed_set: int =
 def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episodes: int = 10,
              policy_dir: str = "results/policies", checkpoint: str | None = None,
              control_mode: str = "pd_joint_pos", first_seed_set: int = 0, progress: bool = True,
-             blocking: bool = False, selector=None, fresh_scene: bool = False, ray: dict | None = None) -> list[dict]:
+             blocking: bool = False, selector=None, fresh_scene: bool = False, ray: dict | None = None,
+             grasp_prior: str | None = None) -> list[dict]:
     """Run the jobs not yet on disk (see the module docstring) and return this run's rows;
     ``selector``: a VLM selector for every hook's detector (default: offline); ``fresh_scene``:
     rebuild the scene at every reset (see :func:`run_episode`); ``ray``: run the episodes on Ray
@@ -213,7 +221,7 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
         for pol in policies:
             check_policy_spec(pol, task, policy_dir)
     vlm = None if selector is None else selector.name
-    idents = {(t, p, c): job_identity(t, p, c, control_mode, policy_dir, checkpoint, blocking, vlm)
+    idents = {(t, p, c): job_identity(t, p, c, control_mode, policy_dir, checkpoint, blocking, vlm, grasp_prior)
               for t in tasks for p in policies for c in conditions}
     if fresh_scene:
         for ident in idents.values():
@@ -226,7 +234,7 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
     done = {j for j in wanted if hashes[j[:3]] in on_disk.get(j, ())}
     todo = [j for j in wanted if j not in done]
     settings = dict(policy_dir=policy_dir, checkpoint=checkpoint, control_mode=control_mode, blocking=blocking,
-                    selector=selector, fresh_scene=fresh_scene)
+                    selector=selector, fresh_scene=fresh_scene, grasp_prior=grasp_prior)
     with open_append(path) as f:
         def write(job: tuple, row: dict) -> None:  # the only writer of episodes.jsonl
             task, pol, cond, s, i = job
@@ -235,7 +243,8 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
 
         if ray is not None:  # workers may run elsewhere: the folders as this process sees them
             settings.update(policy_dir=str(Path(policy_dir).resolve()),
-                            checkpoint=None if checkpoint is None else str(Path(checkpoint).resolve()))
+                            checkpoint=None if checkpoint is None else str(Path(checkpoint).resolve()),
+                            grasp_prior=None if grasp_prior is None else str(Path(grasp_prior).resolve()))
         run_jobs(todo, functools.partial(EpisodeRunner, **settings), write, ray, progress)
     # Rows of other runs sharing the file (more episodes, other tasks, another identity) stay out;
     # one row per job (two runs that raced on one folder may have written a twin).

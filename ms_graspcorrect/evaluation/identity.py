@@ -27,7 +27,8 @@ from ms_graspcorrect.run_identity import RunMismatch, bytes_digest, differences,
 
 
 def job_identity(task: str, policy: str, condition: str, control_mode: str, policy_dir: str | Path,
-                 checkpoint: str | None = None, blocking: bool = False, vlm: str | None = None) -> dict:
+                 checkpoint: str | None = None, blocking: bool = False, vlm: str | None = None,
+                 grasp_prior: str | None = None) -> dict:
     """The identity of a (task, policy, condition) job (see the module docstring)."""
     from ms_graspcorrect.evaluation.correction import condition_config
 
@@ -35,7 +36,7 @@ def job_identity(task: str, policy: str, condition: str, control_mode: str, poli
     pfile = policy_file(policy, task, policy_dir)
     if pfile is not None:
         ident["policy_file"] = file_digest(pfile) if pfile.is_file() else f"missing: {pfile}"
-    spec = condition_config(condition, checkpoint, blocking=blocking)
+    spec = condition_config(condition, checkpoint, blocking=blocking, grasp_prior=grasp_prior)
     if spec is not None:
         cfg, detection = spec
         hook = {k: v for k, v in asdict(cfg).items() if k not in ("log_dir", "rerun_path", "keep_images", "grasp_prior")}

@@ -43,3 +43,45 @@ def test_every_task_ships_a_prior_and_bad_specs_are_named(tmp_path):
         assert "fit one with ms-graspcorrect-fit-prior" in str(e)
     else:
         raise AssertionError("a missing prior file was accepted")
+
+
+def test_a_user_policy_s_labelled_attempts_give_a_prior_with_a_success_model_the_evaluation_uses(tmp_path, capsys):
+    """``fit-prior --policy module:factory --outcomes`` records the user's policy (failures kept),
+    fits the prior on its successes and a success model on its attempts; ``evaluate --grasp-prior``
+    then runs the hook on that prior (its digest in the run's identity); a folder without the
+    task's prior is named before any episode."""
+    import pytest
+
+    from ms_graspcorrect.cli import evaluate_correction
+
+    out = tmp_path / "priors"
+    task = "PegInsertionSide-v1"
+    priors = cli.run(["--tasks", task, "--policy", "tests.correction.policy_factory:noisy_solution",
+                      "--episodes", "10", "--first-seed", "120000", "--outcomes", "--out", str(out), "--quiet"])
+    prior = priors[task]
+    meta = json.loads((out / "demonstrations" / f"{task}.json").read_text())
+    wins = sum(e["success"] for e in meta["episodes"])
+    assert len(meta["episodes"]) == 10 and 0 < wins < 10  # failures kept
+    model = prior.success_model
+    assert model is not None and model.attempts <= 10 and prior.samples == wins
+    assert "noisy_solution" in prior.source and prior.tolerance_from.startswith("spread, with a success model")
+    assert GraspPrior.load(out / f"{task}.json").success == prior.success
+    evaluate_correction.run(["--tasks", task, "--policies", "solution-high", "--conditions", "with",
+                             "--seed-sets", "1", "--episodes", "1", "--grasp-prior", str(out), "--out", str(tmp_path / "e"),
+                             "--quiet"])
+    idents = [json.loads(p.read_text()) for p in (tmp_path / "e" / "runs").glob("*.json")]
+    assert any(i["hook"]["grasp_prior"] is not None and i["hook"]["grasp_prior"] != _packaged_digest(task)
+               for i in idents)
+    with pytest.raises(SystemExit):
+        evaluate_correction.main(["--tasks", "StackCube-v1", "--conditions", "with", "--grasp-prior", str(out),
+                                  "--out", str(tmp_path / "f"), "--quiet"])
+    assert "no grasp prior for StackCube-v1" in capsys.readouterr().err
+    assert not (tmp_path / "f" / "episodes.jsonl").exists() or not (tmp_path / "f" / "episodes.jsonl").read_text()
+
+
+def _packaged_digest(task: str) -> str:
+    from dataclasses import asdict
+
+    from ms_graspcorrect.run_identity import bytes_digest
+
+    return bytes_digest(json.dumps(asdict(packaged_prior(task)), sort_keys=True).encode())

@@ -1,0 +1,128 @@
+"""An earlier frame that shows the whole object, for the object's frame (centre, axes, polarity).
+
+o_t(g)-W is taken with the hand close above the object. There a peg longer than the view runs out
+of the image and a ring's near wall is behind a finger: on such a cut-off view the object's centre
+is not the centre of what is seen, and the grasp prior could check only the grasp's yaw. Its
+offsets went unchecked, so a correction could land anywhere along a peg (the detector's grasp, at
+the middle of the visible part, lay 57-71 mm from PegInsertionSide-v1's policy grasps).
+
+The same hand camera saw more of the scene earlier in the approach, from higher up. When the
+target's mask on o_t(g)-W is cut off, :func:`whole_view_frame` looks back through earlier frames
+(``steps`` further back, nearest first) for one in which the target is seen whole and which agrees
+with o_t(g)-W (the object did not move in between: o_t(g)-W's points project into its mask), and
+fits the object's frame there. The stability model still scores the grasp on o_t(g)-W (closer, in
+finer detail); only the frame comes from the whole view. Everything is rendered from real frames
+of the episode (snapshots the hook keeps anyway); nothing is read from the simulator's poses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Callable
+
+import cv2
+import numpy as np
+
+from ms_graspcorrect.detection.geometry import ObjectView
+
+from .object_frame import ObjectFrame, own_ends
+from .stability import ObjectModel
+
+#: How much further back than W the hook looks for a whole view (steps, nearest first).
+WIDE_STEPS = (10, 20, 30)
+
+
+def agreement(model: ObjectModel, view: ObjectView, dilate_px: int = 2, min_shared: float = 0.2) -> float:
+    """Share of ``model``'s points (seen in another frame) that project into ``view``'s mask
+    (dilated by ``dilate_px``), among those that fall inside ``view``'s image: 1.0 when the object
+    has not moved between the two frames. 0.0 when fewer than ``min_shared`` of them fall inside
+    (the two views share too little to tell)."""
+    r, t = view.extrinsic[:, :3], view.extrinsic[:, 3]
+    cam = model.points @ r.T + t
+    front = cam[:, 2] > 1e-4
+    if not front.any():
+        return 0.0
+    uv = cam[front, :2] / cam[front, 2:3] @ view.intrinsic[:2, :2].T + view.intrinsic[:2, 2] - 0.5
+    mask = cv2.dilate(view.mask.astype(np.uint8), np.ones((2 * dilate_px + 1,) * 2, np.uint8)).astype(bool)
+    h, w = mask.shape
+    px = np.round(uv).astype(int)
+    inside = (px[:, 0] >= 0) & (px[:, 0] < w) & (px[:, 1] >= 0) & (px[:, 1] < h)
+    if inside.sum() < max(1, min_shared * len(model.points)):
+        return 0.0
+    return float(mask[px[inside, 1], px[inside, 0]].mean())
+
+
+def _sides(model: ObjectModel, center: np.ndarray, axis: np.ndarray, width: float):
+    """(lo, hi, lo_own, hi_own): the model's extent along ``axis`` from ``center`` and whether each
+    end is the object's own (:func:`.object_frame.own_ends`, for an object ``width`` wide)."""
+    t = (model.points[:, :2] - center) @ axis
+    return (float(t.min()), float(t.max()), *own_ends(model, t, reach=max(0.004, width / 2)))
+
+
+def extend_frame(frame: ObjectFrame, model: ObjectModel, others: list[ObjectModel]) -> ObjectFrame:
+    """``frame`` (fitted on ``model``, o_t(g)-W) with the ends of its long axis taken from the
+    nearest of ``model`` and ``others`` (earlier frames, nearest first) that shows each as the
+    object's own. With both ends found the frame is :attr:`~ObjectFrame.whole` along its length:
+    its centre is then between them."""
+    a = frame.major
+    sides = [_sides(m, frame.center, a, frame.extents[1]) for m in [model, *others]]
+    lo = next((s[0] for s in sides if s[2]), None)
+    hi = next((s[1] for s in sides if s[3]), None)
+    points = np.concatenate([m.points[:, :2] for m in [model, *others]]).astype(np.float64)
+    ends = (lo is not None, hi is not None)
+    lo = sides[0][0] if lo is None else lo
+    hi = sides[0][1] if hi is None else hi
+    center, span = frame.center, (lo, hi)
+    if all(ends):
+        center = frame.center + a * (lo + hi) / 2
+        span = ((lo - hi) / 2, (hi - lo) / 2)
+    extents = np.array([max(hi - lo, frame.extents[0]), frame.extents[1]])
+    return replace(frame, center=center, extents=extents, points=points, ends=ends, span=span,
+                   whole=frame.whole or all(ends))
+
+
+def look_back(render: Callable[[int], object], target_id: int, robot_ids: np.ndarray, tcp: np.ndarray,
+              model: ObjectModel, steps=WIDE_STEPS, min_pixels: int = 12,
+              min_agreement: float = 0.9) -> tuple[ObjectFrame, int | None]:
+    """The object's frame for a grasp scored on ``model`` (o_t(g)-W), and how many steps further
+    back the frame it came from was (``None``: o_t(g)-W alone).
+
+    When o_t(g)-W cuts the object off, earlier frames of the hand camera are rendered, nearest
+    first (``render(k)``: the one-env :class:`~ms_graspcorrect.cameras.CameraFrame` ``k`` steps
+    before o_t(g)-W, or ``None`` where no snapshot reaches back that far):
+
+    - one that sees the whole object gives the frame;
+    - for an elongated object whose two ends differ (a peg's coloured head), each end of its
+      long axis is taken from the nearest frame that shows it as the object's own
+      (:func:`extend_frame`); with both found the frame is whole along the object's length.
+
+    A frame into whose mask o_t(g)-W's points do not fall (``min_agreement``) shows the object
+    elsewhere: it moved, and the search stops there."""
+    frame = ObjectFrame.from_model(model)
+    if model.complete:
+        return frame, None
+    elongated = frame.period_deg == 180.0 and frame.polarity and not frame.circle
+    others, used = [], None
+    for k in steps:
+        shot = render(int(k))
+        if shot is None:
+            break
+        seg = shot.segmentation[0]
+        mask = seg == target_id
+        if int(mask.sum()) < min_pixels:
+            continue
+        view = ObjectView.from_frame(shot, mask)
+        if agreement(model, view) < min_agreement:
+            break
+        wide = ObjectModel.before_grasp(view, seg, robot_ids, tcp)
+        if wide.complete:
+            return ObjectFrame.from_model(wide), int(k)
+        if elongated:
+            others.append(wide)
+            used = int(k)
+            if all(extend_frame(frame, model, others).ends):
+                break
+    if elongated:
+        extended = extend_frame(frame, model, others)
+        return extended, (used if any(extended.ends) and others else None)
+    return frame, None
