@@ -600,6 +600,17 @@ def turned(env) -> SolutionPolicy:
     return SolutionPolicy(env, *TURNED)
 
 
+#: The grasp noise issue 27 was filed with (1.5 cm, 15 deg), under a noise seed no prior was fitted
+#: with: :func:`issue27` is a held-out policy for the grasp prior's success models.
+ISSUE27 = (0.015, 15.0)
+
+
+def issue27(env) -> SolutionPolicy:
+    """The solution policy with issue 27's grasp noise (:data:`ISSUE27`; noise seed 27), held out
+    from every fitted prior."""
+    return SolutionPolicy(env, *ISSUE27, noise_seed=27)
+
+
 def clean(env) -> SolutionPolicy:
     """The solution policy without grasp noise."""
     return SolutionPolicy(env, 0.0, 0.0)

@@ -199,12 +199,14 @@ def resolve_prior(spec, task: str | None) -> GraspPrior | None:
 
 
 def fit_prior(samples: list[tuple[ObjectModel, np.ndarray]], task: str, source: str = "",
-              outcomes: list[bool] | None = None) -> GraspPrior:
+              outcomes: list[bool] | None = None, absolute_at_centre: bool = False) -> GraspPrior:
     """Fit a prior from demonstration grasps: (object model from the pre-grasp view, TCP (4, 4)).
 
     With ``outcomes`` (one bool per sample) that include failures, the tolerances come from the
     outcomes (see the module docstring); otherwise from the successful samples' spread, at least
-    :data:`FLOORS`."""
+    :data:`FLOORS`. ``absolute_at_centre``: offsets measured as absolute values are centred on the
+    object's centre (0), as for outcome-fitted tolerances (a noisy policy's successes: the median of
+    their absolute offsets is not where the task grasps)."""
     if outcomes is not None:
         if len(outcomes) != len(samples):
             raise ValueError(f"{len(outcomes)} outcomes for {len(samples)} demonstration grasps")
@@ -253,7 +255,7 @@ def fit_prior(samples: list[tuple[ObjectModel, np.ndarray]], task: str, source: 
     def stat(v, name, unsigned: bool):
         # Outcome-fitted offsets that are absolute values are tolerances from the centre (0): the
         # median of a noisy policy's |offset| is not where the task grasps.
-        med = 0.0 if (by_outcome and unsigned) else float(np.median(v))
+        med = 0.0 if ((by_outcome or absolute_at_centre) and unsigned) else float(np.median(v))
         return round(med, 4), round(tolerance(v - med, name), 4)
 
     ends = {}

@@ -5,8 +5,8 @@ there. A peg held 15 deg askew or near its middle holds, and then fails at the h
 8 of 18 failures of a policy on PegInsertionSide-v1 passed the gate as stable). The success model
 learns that from labelled attempts: a policy's grasps with the episode's outcome, each grasp
 described by the grasp prior's features in the object's frame (:func:`.grasp_prior.grasp_features`):
-``yaw`` (deg), ``across``, ``along`` (over the object's half-extents), ``from_dark`` and
-``from_bright`` (m from an end of the long axis, where only that end is seen).
+``yaw`` (deg), ``across`` (over the object's half-extent), ``from_dark`` and ``from_bright`` (m
+from an end of the long axis, where only that end is seen).
 
 The model is a logistic regression on each feature's deviation from the successful attempts'
 median (a circular median for the yaw), over a fixed scale, with a linear and a squared term::
@@ -38,12 +38,15 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-FEATURES = ("yaw", "across", "along", "from_dark", "from_bright")
+#: The modelled features. Not ``along`` (the offset along the closing axis): the closing jaws centre
+#: the object that way, and on PegInsertionSide-v1's attempts its fitted term pointed off the
+#: peg's centre line (a chance correlation of 345 attempts), which a correction would have aimed at.
+FEATURES = ("yaw", "across", "from_dark", "from_bright")
 #: Features whose odds fall off alike on both sides and linearly (``-curve * |d|``): a grasp turned
 #: either way (on labelled PegInsertionSide-v1 attempts this fitted better than a square).
 SYMMETRIC = ("yaw",)
-#: One unit of deviation per feature: 10 deg, a tenth of a half-extent, a quarter of one, 1 cm.
-SCALES = dict(yaw=10.0, across=0.1, along=0.25, from_dark=0.01, from_bright=0.01)
+#: One unit of deviation per feature: 10 deg, a tenth of a half-extent, 1 cm.
+SCALES = dict(yaw=10.0, across=0.1, from_dark=0.01, from_bright=0.01)
 #: A feature enters the model only when this many attempts measured it.
 MIN_MEASURED = 10
 #: :meth:`SuccessModel.peak` stops short of the odds' peak by this much log-odds (about 0.05 in
@@ -163,12 +166,12 @@ def _circular_median(x: np.ndarray, period: float) -> float:
 
 
 def fit_success_model(features: list[dict], outcomes: list[bool], yaw_period: float = 180.0,
-                      l2: float = 0.02, absolute: tuple[str, ...] = ("along",)) -> SuccessModel:
+                      l2: float = 0.02, absolute: tuple[str, ...] = ()) -> SuccessModel:
     """Fit the model (see the module docstring) on attempts' ``features`` (one dict of floats per
     attempt, NaN where unmeasured) and their ``outcomes``. Needs successes and failures both.
 
-    ``absolute``: features measured as absolute offsets from the object's centre (``along``;
-    ``across`` when the object has no polarity). Their deviations are measured from 0, not from the
+    ``absolute``: features measured as absolute offsets from the object's centre (``across`` when
+    the object has no polarity). Their deviations are measured from 0, not from the
     successes' median: a noisy policy's median offset is not where the task grasps, and where the
     odds are flat the peak is the centre."""
     from scipy.optimize import minimize
@@ -238,7 +241,8 @@ def fit_with_outcomes(grasps: list, task: str, source: str = ""):
     if any(o is None for o in outcomes):
         raise ValueError(f"{task}: the attempts do not record each episode's success")
     outcomes = [bool(o) for o in outcomes]
-    prior = fit_prior([(m, tcp, info.get("frame")) for (m, tcp, info), ok in zip(grasps, outcomes) if ok], task, source)
+    prior = fit_prior([(m, tcp, info.get("frame")) for (m, tcp, info), ok in zip(grasps, outcomes) if ok], task, source,
+                      absolute_at_centre=True)
     feats, ys, unstable = [], [], 0
     for (model, tcp, info), ok in zip(grasps, outcomes):
         frame = info.get("frame") or ObjectFrame.from_model(model)
@@ -256,7 +260,7 @@ def fit_with_outcomes(grasps: list, task: str, source: str = ""):
         prior.notes["success_model"] = (f"not fitted: the {len(ys)} stable attempts inside the prior all "
                                         f"{'succeeded' if ys and ys[0] else 'failed'}; record more attempts")
         return prior
-    absolute = ("along",) if prior.signed else ("along", "across")
+    absolute = () if prior.signed else ("across",)
     prior.success = fit_success_model(feats, ys, prior.yaw_period, absolute=absolute).to_dict()
     prior.tolerance_from = "spread, with a success model"
     return prior

@@ -85,3 +85,22 @@ def _packaged_digest(task: str) -> str:
     from ms_graspcorrect.run_identity import bytes_digest
 
     return bytes_digest(json.dumps(asdict(packaged_prior(task)), sort_keys=True).encode())
+
+
+def test_bad_fit_prior_inputs_are_named_before_any_episode(tmp_path, capsys):
+    import pytest
+
+    empty = tmp_path / "empty.h5"
+    empty.write_bytes(b"")
+    empty.with_suffix(".json").write_text("{}")
+    cases = [(["--trajectories", str(empty)], "is empty"),
+             (["--episodes", "0"], "--episodes must be at least 1"),
+             (["--first-seed", "-1"], "--first-seed"),
+             (["--policy", "no_such_module:make"], "cannot load policy factory")]
+    for argv, msg in cases:
+        with pytest.raises(SystemExit) as e:
+            cli.main(["--tasks", "PickCube-v1", "--out", str(tmp_path / "out"), "--quiet"] + argv)
+        assert e.value.code == 2
+        err = capsys.readouterr().err.strip()
+        assert msg in err and len(err.splitlines()) == 1, err
+        assert not (tmp_path / "out").exists()
