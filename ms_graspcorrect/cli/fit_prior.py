@@ -85,8 +85,7 @@ def run(argv: list[str] | None = None) -> dict:
     args = tyro.cli(Args, args=argv)
     _check(args)
     from ms_graspcorrect.correction.demonstrations import record_demonstrations, trajectory_grasps
-    from ms_graspcorrect.correction.grasp_prior import fit_prior
-    from ms_graspcorrect.correction.success_model import fit_with_outcomes
+    from ms_graspcorrect.correction.grasp_prior import fit_prior, fit_with_outcomes
     from ms_graspcorrect.envs import make_env
 
     priors = {}

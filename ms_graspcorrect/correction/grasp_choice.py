@@ -7,8 +7,9 @@ one, the task's grasp prior (:mod:`.grasp_prior`). A stable grasp that the prior
 
 Otherwise it searches grasps near the policy's: turns about the approach axis (a 10 deg grid up
 to 40 deg, plus the exact turns, up to 50 deg, that square the jaws with the object's axes or put
-them at the prior's yaw), times shifts in the hand's plane (a 7.5 mm grid 30 mm each way, and
-around the prior's median offsets however far), refined on a 2.5 mm grid around the three best.
+them at the prior's yaw), times shifts in the hand's plane (a 7.5 mm grid 30 mm each way, and a
+2.5 mm grid 5 mm each way around where the prior aims, however far), refined on a 2.5 mm grid
+around the three best.
 A candidate must pass with a margin: the friction coefficient times ``margin`` (0.6: a 35 deg
 cone), the patch's shortfall times ``margin``, and the prior's tolerances times ``prior_margin``
 (0.15: a correction the prior asked for lands near the demonstrations' median). Among those it
@@ -148,6 +149,11 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
     success = prior.success_model if prior is not None else None
     # With a success model the target lies near its peak and is predicted to succeed nearly as well.
     aim_margin, slack = c.prior_margin, (c.target_slack if success is not None else None)
+    if prior is not None and not _places_grasps(model, frame, prior):
+        # The view tells nothing of where along the object a grasp lies (a long object cut off at
+        # both ends): as without a prior, a proposal (the middle of what is seen) must beat the
+        # nearest stable grasp on cost (a peg's re-grasp went 4 cm, to its middle, and failed).
+        prefer_proposal = False
 
     base = policy_tcp.copy()
     top = float(np.percentile(model.points[:, 2], 95))
@@ -158,8 +164,8 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
     turned = rotate_about_approach(base, yaws)
     cands = _shifted(turned, coarse)
     aimed = None if prior is None else _at_prior(turned, frame, model, prior)
-    if aimed is not None:  # also where the prior says, however far
-        cands = np.concatenate([cands, _shifted(aimed, np.array([-c.coarse_step, 0.0, c.coarse_step]))])
+    if aimed is not None:  # also where the prior says, however far, on the fine grid around it
+        cands = np.concatenate([cands, _shifted(aimed, np.arange(-2, 3) * c.fine_step)])
     av, _, okv, *_ = _verdict(model, frame, prior, cands, half_span, sc, c.margin, aim_margin, slack)
     cost = _cost(policy_tcp, cands, c)
     best = None
@@ -243,6 +249,15 @@ def _shifted(poses: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     shift = (poses[:, None, :3, 0] * dx[None, :, None] + poses[:, None, :3, 1] * dy[None, :, None]).reshape(-1, 3)
     out[:, :3, 3] += shift
     return out
+
+
+def _places_grasps(model: ObjectModel, frame: ObjectFrame, prior: GraspPrior) -> bool:
+    """Whether the prior can check where on the object a grasp lies in this view: offsets from a
+    centre it sees (a whole view, a rim), or the distance from a long object's end it sees."""
+    if model.complete or frame.measurable or frame.period_deg is None:
+        return True
+    ends = frame.polarity and frame.period_deg == 180.0
+    return bool(ends and ((frame.ends[0] and "dark" in prior.ends) or (frame.ends[1] and "bright" in prior.ends)))
 
 
 def _at_prior(poses: np.ndarray, frame: ObjectFrame, model: ObjectModel, prior: GraspPrior) -> np.ndarray | None:

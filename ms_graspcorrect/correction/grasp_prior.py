@@ -32,7 +32,7 @@ two ways:
 
 ``ms-graspcorrect-fit-prior --outcomes`` does neither alone: it fits the spread prior on the
 successes (its floors the bounds of last resort) and a **success model** on every attempt
-(:func:`.success_model.fit_with_outcomes`), which the gate reads (:mod:`.grasp_choice`).
+(:func:`fit_with_outcomes`), which the gate reads (:mod:`.grasp_choice`).
 
 :meth:`GraspPrior.accepts` tells whether a grasp lies inside. Priors are small JSON files
 (``GraspPrior.save`` / ``load``); the package ships one per task in
@@ -51,6 +51,7 @@ import numpy as np
 
 from .object_frame import ObjectFrame
 from .stability import ObjectModel
+from .success_model import SuccessModel, fit_success_model, inputs
 
 PRIOR_DIR = Path(__file__).parent / "priors"
 #: Tolerance floors: a demonstration set that always grasps the same way still admits these; with
@@ -142,10 +143,8 @@ class GraspPrior:
         return ok
 
     @property
-    def success_model(self):
+    def success_model(self) -> SuccessModel | None:
         """The :class:`~.success_model.SuccessModel` fitted with the prior, or ``None``."""
-        from .success_model import SuccessModel
-
         return SuccessModel.from_dict(self.success) if self.success else None
 
     def save(self, path: str | Path) -> Path:
@@ -274,3 +273,43 @@ def fit_prior(samples: list[tuple[ObjectModel, np.ndarray]], task: str, source: 
     return GraspPrior(task=task, yaw=yaw, yaw_period=period, across=stat(across, "across", not signed),
                       along=stat(along, "along", True), signed=signed, samples=len(samples), source=source,
                       tolerance_from="outcomes" if by_outcome else "spread", notes=notes, ends=ends)
+
+
+def fit_with_outcomes(grasps: list, task: str, source: str = ""):
+    """A task's prior and success model from labelled attempts: ``grasps`` as
+    :func:`.demonstrations.trajectory_grasps` returns them (each info with the episode's
+    ``success``, the jaws' ``half_span`` and the object's ``frame``).
+
+    The prior comes from the successful attempts (their medians, and spread tolerances at least
+    the floors: the bounds of last resort, :data:`.grasp_prior.FLOORS`); the success model from
+    every attempt whose grasp the stability model calls stable and the prior accepts (the gate
+    asks the model about those only)."""
+    from .stability import assess
+
+    outcomes = [info.get("success") for _, _, info in grasps]
+    if any(o is None for o in outcomes):
+        raise ValueError(f"{task}: the attempts do not record each episode's success")
+    outcomes = [bool(o) for o in outcomes]
+    prior = fit_prior([(m, tcp, info.get("frame")) for (m, tcp, info), ok in zip(grasps, outcomes) if ok], task, source,
+                      absolute_at_centre=True)
+    feats, ys, unstable = [], [], 0
+    for (model, tcp, info), ok in zip(grasps, outcomes):
+        frame = info.get("frame") or ObjectFrame.from_model(model)
+        if not assess(model, tcp[None], info["half_span"], round_object=frame.period_deg is None).stable[0]:
+            unstable += 1
+            continue
+        f = grasp_features(frame, model, tcp[None])
+        if not prior.accepts(f, frame, model.complete)[0]:
+            continue
+        feats.append({k: float(v[0]) for k, v in inputs(f, model.complete or frame.measurable).items()})
+        ys.append(ok)
+    prior.notes.update(attempts=len(grasps), successes=sum(outcomes), unstable_attempts=unstable,
+                       modelled_attempts=len(ys))
+    if len(set(ys)) < 2:  # nothing to tell success from failure by: the prior alone
+        prior.notes["success_model"] = (f"not fitted: the {len(ys)} stable attempts inside the prior all "
+                                        f"{'succeeded' if ys and ys[0] else 'failed'}; record more attempts")
+        return prior
+    absolute = () if prior.signed else ("across",)
+    prior.success = fit_success_model(feats, ys, prior.yaw_period, absolute=absolute).to_dict()
+    prior.tolerance_from = "spread, with a success model"
+    return prior

@@ -6,10 +6,15 @@ import numpy as np
 
 from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
 from ms_graspcorrect.correction import CorrectionConfig, GraspCorrect, make_vector_env
+from ms_graspcorrect.correction.grasp_prior import GraspPrior
 from ms_graspcorrect.envs import make_env
 
 TASK, SEEDS = "PickCube-v1", (1, 5)
-CONFIG = CorrectionConfig(compose_goal=False)
+# The clean expert's tight prior (the shipped one, fitted from labelled attempts, keeps nearly every
+# stable PickCube grasp): these seeds' noisy grasps are then corrected, which this test needs.
+PRIOR = GraspPrior(task=TASK, yaw=(0.0, 30.0), yaw_period=90.0, across=(0.05, 0.25), along=(0.02, 1.0),
+                   signed=False, samples=30, source="the clean expert's grasps (test)")
+CONFIG = CorrectionConfig(compose_goal=False, grasp_prior=PRIOR)
 
 
 def _final(records):
