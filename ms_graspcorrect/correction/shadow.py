@@ -38,22 +38,30 @@ class ShadowScene:
     def available(self) -> bool:
         return self.spec is not None and self._whole_scene and self._reset_kwargs is not None
 
-    def begin_episode(self, reset_kwargs: dict) -> None:
-        """The real env was reset with ``reset_kwargs``; the twin follows when it is next needed."""
+    def begin_episode(self, reset_kwargs: dict, eager: bool = True) -> None:
+        """The real env was reset with ``reset_kwargs``; the twin follows now (``eager``: its reset,
+        a scene rebuilt when the episode asks for a fresh one, then costs the episode's reset and
+        not the grasp moment's latency; 0.3-0.5 s of the first correction of an episode before)
+        or when it is next needed."""
         seeded = reset_kwargs.get("seed") is not None
         self._reset_kwargs = dict(reset_kwargs) if seeded else None
         self._synced = False
+        if eager and self.available:
+            self._sync()
+
+    def _sync(self) -> None:
+        if self._twin is None:
+            self._twin = gym.make(self.spec.id, **dict(self.spec.kwargs, render_mode=None))
+        if not self._synced:
+            self._twin.reset(**self._reset_kwargs)
+            self._synced = True
 
     def render(self, state) -> tuple[CameraFrame, object]:
         """The camera's frame at snapshot ``state`` (of the ring's kind) and the twin's TCP pose there."""
         if not self.available:
             raise RuntimeError("the shadow scene needs a spec, one env, whole-scene snapshots and a seeded reset")
-        if self._twin is None:
-            self._twin = gym.make(self.spec.id, **dict(self.spec.kwargs, render_mode=None))
+        self._sync()
         u = self._twin.unwrapped
-        if not self._synced:
-            self._twin.reset(**self._reset_kwargs)
-            self._synced = True
         if self.kind == "physx":
             u.scene.px.unpack(state)
         else:
