@@ -113,7 +113,7 @@ def run(argv: list[str] | None = None) -> dict:
         if args.outcomes:
             prior = fit_with_outcomes(grasps, task, source)
         else:
-            prior = fit_prior([(m, tcp, info.get("frame")) for m, tcp, info in grasps], task, source)
+            prior = fit_prior([(m, tcp, info.get("frame"), info.get("closed_tcp")) for m, tcp, info in grasps], task, source)
         prior.save(args.out / f"{task}.json")
         priors[task] = prior
         yaw = "any" if prior.yaw is None else f"{prior.yaw[0]:.1f} ± {prior.yaw[1]:.1f} (mod {prior.yaw_period:.0f})"

@@ -82,7 +82,8 @@ def trajectory_grasps(h5_path: str | Path, env, window: int = PRE_GRASP_WINDOW,
     env with the hand camera (``make_env``). The info holds the episode's id, the grasp step,
     ``success`` as the file records it (else ``None``), ``half_span`` (the jaws' half opening at
     the grasp) and ``frame``: the object's frame as the hook fits it, from earlier frames too where
-    the pre-grasp view cuts the object off (:func:`.wide_view.look_back`)."""
+    the pre-grasp view cuts the object off (:func:`.wide_view.look_back`), and ``closed_tcp``: where
+    the grasp closed, on the object as that view saw it (:func:`_closed_grasp`), or ``None``."""
     import h5py
     from mani_skill.trajectory.utils import dict_to_list_of_dicts
 
@@ -126,10 +127,37 @@ def trajectory_grasps(h5_path: str | Path, env, window: int = PRE_GRASP_WINDOW,
                     robot = robot_segmentation_ids(env)
                     model = ObjectModel.before_grasp(ObjectView.from_frame(pre, mask), pre.segmentation[0], robot, tcp)
                     frame, _ = look_back(render, seg, robot, tcp, model)
+                    closed = _closed_grasp(u, states, int(t), int(t) - w, seg)
                     out.append((model, tcp, dict(episode_id=ep["episode_id"], step=int(t), success=ep.get("success"),
-                                                 half_span=half_span, frame=frame)))
+                                                 half_span=half_span, frame=frame, closed_tcp=closed)))
                 break
     return out
+
+
+def _closed_grasp(u, states: list, t: int, t_view: int, seg: int, max_steps: int = 12,
+                  still: float = 3e-4) -> np.ndarray | None:
+    """Where the grasp at step ``t`` closed, on the object as the pre-grasp view (step ``t_view``)
+    saw it: the TCP (4, 4) once the fingers stopped closing (moved under ``still`` m a step, or
+    ``max_steps`` after ``t``), carried back with the object's own move since ``t_view`` (the
+    simulator's pose of it). A policy's hand can still be moving at its grasp moment, and its jaws
+    can push the object while they close: InsertPeg-v2's expert issues its close 10-15 mm short of
+    where its grasp ends, and the ring slides 8 mm under it. ``None`` where the object's pose cannot
+    be read."""
+    obj = u.segmentation_id_map.get(int(seg))
+    if obj is None or not hasattr(obj, "pose"):
+        return None
+    pose = lambda: obj.pose.to_transformation_matrix()[0].cpu().numpy().astype(np.float64)  # noqa: E731
+    u.set_state_dict(_rename_robot(states[max(t_view, 0)], u))
+    seen = pose()
+    last, k = None, t
+    for k in range(t + 1, min(t + max_steps, len(states) - 1) + 1):
+        u.set_state_dict(_rename_robot(states[k], u))
+        fingers = float(u.agent.robot.get_qpos()[0, -2:].mean())
+        if last is not None and k >= t + 2 and abs(fingers - last) < still:
+            break
+        last = fingers
+    tcp = u.agent.tcp.pose.to_transformation_matrix()[0].cpu().numpy().astype(np.float64)
+    return seen @ np.linalg.inv(pose()) @ tcp
 
 
 def _read_group(g) -> dict:

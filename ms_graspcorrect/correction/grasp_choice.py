@@ -105,9 +105,10 @@ def _verdict(model, frame, prior, poses, half_span, sc, margin: float = 1.0, pri
     if prior is not None:
         feats = grasp_features(frame, model, poses)
         success = prior.success_model
-        # A correction's target (prior_margin < 1) lies near where the success model peaks, else near the medians.
-        aim = success.peak() if (success is not None and prior_margin < 1) else None
-        prior_ok = prior.accepts(feats, frame, model.complete, scale=prior_margin, aim=aim)
+        # A correction's target (prior_margin < 1) lies near where the success model peaks, else
+        # near where the demonstrations' grasps closed, else near the medians.
+        aim, window = (prior.target_aim(), prior.target_window()) if prior_margin < 1 else (None, None)
+        prior_ok = prior.accepts(feats, frame, model.complete, scale=prior_margin, aim=aim, window=window)
         ok &= prior_ok
         if success is not None and slack is not None:
             x = inputs(feats, model.complete or frame.measurable)
@@ -261,20 +262,24 @@ def _places_grasps(model: ObjectModel, frame: ObjectFrame, prior: GraspPrior) ->
 
 
 def _at_prior(poses: np.ndarray, frame: ObjectFrame, model: ObjectModel, prior: GraspPrior) -> np.ndarray | None:
-    """Each pose moved (in the hand's plane) to where the task's grasps lie: the success model's
-    peak (:meth:`.success_model.SuccessModel.peak`), else the prior's median offsets from the
-    object's centre; on a view that sees one end of a long object only, that far from the end
+    """Each pose moved (in the hand's plane) to where the task's grasps lie
+    (:meth:`.grasp_prior.GraspPrior.target_aim`: the success model's peak, else where the
+    demonstrations' grasps closed, else the prior's median offsets from the object's centre); on a view that sees one end of a long object only, that far from the end
     along its axis. ``None`` where the view measures neither."""
-    success = prior.success_model
-    peak = success.peak() if success is not None else {}
+    peak = prior.target_aim()
     y = poses[:, :2, 1] / np.maximum(np.linalg.norm(poses[:, :2, 1], axis=1, keepdims=True), 1e-9)
     x = np.stack([-y[:, 1], y[:, 0]], -1)
     out = poses.copy()
     if model.complete or frame.measurable:
         across, along = peak.get("across", prior.across[0]), peak.get("along", prior.along[0])
-        sign = np.sign(x @ frame.major + 1e-12) if (prior.signed and frame.polarity) else 1.0
+        # Unsigned offsets keep the side of the centre each pose is on: a policy that plans the
+        # rest of its task from the grasp it believes expects the object on the side it grasped
+        # (a ring's re-grasp on the far wall put its centre 42 mm from where the policy held it).
+        rel = poses[:, :2, 3] - frame.center
+        side = lambda v: np.where(v < 0, -1.0, 1.0)  # noqa: E731
+        sign = np.sign(x @ frame.major + 1e-12) if (prior.signed and frame.polarity) else side((rel * x).sum(1))
         d = x * (across * frame.half_extent(x, model) * sign)[:, None]
-        d += y * (along * frame.half_extent(y, model))[:, None]
+        d += y * (along * frame.half_extent(y, model) * side((rel * y).sum(1)))[:, None]
         out[:, :2, 3] = frame.center + d
         return out
     for end, side in (("bright", 1), ("dark", 0)):
@@ -298,7 +303,8 @@ def _aligning_turns(frame: ObjectFrame, model: ObjectModel, tcp: np.ndarray, pri
         return np.zeros(0)
     yaw = float(grasp_features(frame, model, tcp[None])["yaw"][0])
     period = min(frame.period_deg, prior.yaw_period if prior is not None else 180.0, 180.0)
-    targets = [prior.yaw[0]] if prior is not None and prior.yaw is not None else list(np.arange(0, period, 90.0))
+    targets = ([prior.target_aim().get("yaw", prior.yaw[0])] if prior is not None and prior.yaw is not None
+               else list(np.arange(0, period, 90.0)))
     # The turn sign: rotating the pose about its approach axis turns the closing axis by -deg when
     # the approach points down (z into the table), +deg when it points up.
     sign = -1.0 if tcp[2, 2] < 0 else 1.0

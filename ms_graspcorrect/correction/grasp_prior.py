@@ -66,6 +66,10 @@ FLOORS = dict(yaw=30.0, across=0.25, along=1.0, end=0.015)
 #: Outcome-fitted tolerances: this quantile of the successful attempts' deviations, at least these.
 OUTCOME_QUANTILE = 0.9
 MIN_TOLERANCE = dict(yaw=5.0, across=0.05, along=0.1, end=0.005)
+#: A correction's target window around where the demonstrations' grasps closed is one standard
+#: deviation of theirs (1.4826 MAD), at least this (:attr:`GraspPrior.closes`): the nearest grasp
+#: inside their 3-sigma spread lay 3 mm from a ring wall's middle, where the hole clears by 1.8.
+WINDOW_FLOOR = dict(yaw=3.0, across=0.03, along=0.03)
 #: The ends' tolerance (m from the end seen) is fitted from this many samples at least.
 MIN_END_SAMPLES = 5
 
@@ -114,24 +118,44 @@ class GraspPrior:
     ends: dict = field(default_factory=dict)
     #: The success model fitted from labelled attempts (:mod:`.success_model`), or empty.
     success: dict = field(default_factory=dict)
+    #: Where the demonstrations' grasps closed (yaw, across, along medians of the TCP once the
+    #: jaws had closed, on the object as the pre-grasp view saw it): a correction's aim, where the
+    #: hand at the grasp moment was still on its way (:func:`.demonstrations.trajectory_grasps`).
+    #: Empty for priors fitted without it: the medians are the aim.
+    closes: dict = field(default_factory=dict)
+
+    def target_aim(self) -> dict:
+        """Where a correction's target aims, per feature: the success model's peak, else where
+        the demonstrations' grasps closed; features it leaves out aim at the medians."""
+        success = self.success_model
+        closes = {k: v for k, v in self.closes.items() if k != "window"}
+        return {**closes, **(success.peak() if success is not None else {})}
+
+    def target_window(self) -> dict:
+        """The tolerances a correction's target must also meet: the spread of where the
+        demonstrations' grasps closed (empty where not fitted, or with a success model)."""
+        return {} if self.success else dict(self.closes.get("window", {}))
 
     def accepts(self, features: dict[str, np.ndarray], frame: ObjectFrame, complete: bool = True,
-                scale: float = 1.0, aim: dict | None = None) -> np.ndarray:
+                scale: float = 1.0, aim: dict | None = None, window: dict | None = None) -> np.ndarray:
         """(K,) whether each grasp lies inside the prior (for an object of ``frame``'s shape), with
         the tolerances times ``scale`` (a correction aims well inside: ``scale < 1``), around the
-        medians or, for the features ``aim`` names, around those values (a success model's peak).
+        medians or, for the features ``aim`` names, around those values (a success model's peak),
+        and at most ``window``'s tolerance for the features it names (where the demonstrations'
+        grasps closed: :attr:`closes`).
 
         Where the view is not ``complete`` (the object runs out of the image or behind the
         hand) and the frame was not fitted to a round object's visible rim, the offsets are
         measured on a part of the object only and are not checked: only the yaw is."""
-        aim = aim or {}
+        aim, window = aim or {}, window or {}
+        tol = lambda name, t: min(scale * t, window.get(name, np.inf))  # noqa: E731
         ok = np.ones(len(features["yaw"]), bool)
         if complete or frame.measurable:
             across = features["across"] if (self.signed and frame.polarity) else np.abs(features["across"])
             mean = aim.get("across", self.across[0])
             mean = mean if (frame.polarity or not self.signed) else abs(mean)
-            ok &= np.abs(across - mean) <= scale * self.across[1]
-            ok &= np.abs(features["along"] - aim.get("along", self.along[0])) <= scale * self.along[1]
+            ok &= np.abs(across - mean) <= tol("across", self.across[1])
+            ok &= np.abs(features["along"] - aim.get("along", self.along[0])) <= tol("along", self.along[1])
         else:  # one end of the long axis seen: the distance from it
             for end, (med, tol) in self.ends.items():
                 v = np.asarray(features.get(f"from_{end}", np.nan), dtype=np.float64)
@@ -139,7 +163,7 @@ class GraspPrior:
         if self.yaw is not None and frame.period_deg is not None:
             period = min(frame.period_deg, self.yaw_period, 180.0)
             diff = np.abs(np.mod(features["yaw"] - aim.get("yaw", self.yaw[0]) + period / 2, period) - period / 2)
-            ok &= diff <= scale * self.yaw[1]
+            ok &= diff <= tol("yaw", self.yaw[1])
         return ok
 
     @property
@@ -197,6 +221,43 @@ def resolve_prior(spec, task: str | None) -> GraspPrior | None:
     return GraspPrior.load(path)
 
 
+def circular_median(ang: np.ndarray, period: float) -> float:
+    """The median of angles ``ang`` (deg) modulo ``period``, in [-period/2, period/2): unwrapped
+    around their circular mean."""
+    mean = math.degrees(math.atan2(np.sin(np.radians(ang) * 360 / period).mean(),
+                                   np.cos(np.radians(ang) * 360 / period).mean())) * period / 360
+    dev = np.mod(ang - mean + period / 2, period) - period / 2
+    return float(np.mod(mean + np.median(dev) + period / 2, period) - period / 2)
+
+
+def folded_centre(v: np.ndarray, zero_below: float = 1.5) -> float:
+    """Where absolute values ``v`` >= 0 come from: the location mu of a folded normal |N(mu, s)|
+    by its moments (Leone, Nelson & Nottingham 1961), 0 where mu / s comes out under
+    ``zero_below`` (the moments cannot tell such a fold from one at 0: on 30 samples drawn at 0
+    they said up to 1.5 s). Their median is not it: grasps at an object's middle with 2 mm of
+    scatter have a median |offset| of 1.3 mm, and a target aimed there lands 1.3 mm to one side.
+    (E|X|)^2 / E[X^2] is 2/pi at mu = 0 and rises to 1; it is inverted by bisection."""
+    v = np.abs(np.asarray(v, dtype=np.float64))
+    m1, m2 = float(v.mean()), float((v ** 2).mean())
+    if m2 <= 0:
+        return 0.0
+    ratio = m1 * m1 / m2
+    from math import erf, exp, pi, sqrt
+
+    def r(theta: float) -> float:  # (E|X|)^2 / E[X^2] for mu / s = theta
+        e = sqrt(2 / pi) * exp(-theta * theta / 2) + theta * erf(theta / sqrt(2))
+        return e * e / (1 + theta * theta)
+
+    if ratio <= r(zero_below):
+        return 0.0
+    lo, hi = 0.0, 50.0
+    for _ in range(60):
+        mid = (lo + hi) / 2
+        lo, hi = (mid, hi) if r(mid) < ratio else (lo, mid)
+    theta = (lo + hi) / 2
+    return float(theta * sqrt(m2 / (1 + theta * theta)))
+
+
 def fit_prior(samples: list[tuple[ObjectModel, np.ndarray]], task: str, source: str = "",
               outcomes: list[bool] | None = None, absolute_at_centre: bool = False) -> GraspPrior:
     """Fit a prior from demonstration grasps: (object model from the pre-grasp view, TCP (4, 4)).
@@ -215,12 +276,14 @@ def fit_prior(samples: list[tuple[ObjectModel, np.ndarray]], task: str, source: 
         by_outcome = False
     if not samples:
         raise ValueError(f"no successful demonstration grasps to fit a prior for {task} from")
-    feats, frames, complete = [], [], []
+    feats, frames, complete, closed = [], [], [], []
     for model, tcp, *given in samples:
         frame = given[0] if given and given[0] is not None else ObjectFrame.from_model(model)
         frames.append(frame)
         complete.append(model.complete or frame.measurable)
         feats.append({k: float(v[0]) for k, v in grasp_features(frame, model, tcp[None]).items()})
+        shut = given[1] if len(given) > 1 else None
+        closed.append(None if shut is None else {k: float(v[0]) for k, v in grasp_features(frame, model, np.asarray(shut)[None]).items()})
     # The offsets only from views that saw the whole object (a cut-off view's centre is not the
     # object's); signed when most of those saw which end is which (then only from those).
     whole = [i for i, ok in enumerate(complete) if ok] or list(range(len(samples)))
@@ -244,10 +307,7 @@ def fit_prior(samples: list[tuple[ObjectModel, np.ndarray]], task: str, source: 
         period = min(period, 180.0)
         ang = np.array([f["yaw"] for f, fr in zip(feats, frames) if fr.period_deg is not None])
         # Circular median on the period: unwrap around the circular mean.
-        mean = math.degrees(math.atan2(np.sin(np.radians(ang) * 360 / period).mean(),
-                                       np.cos(np.radians(ang) * 360 / period).mean())) * period / 360
-        dev = np.mod(ang - mean + period / 2, period) - period / 2
-        med = float(np.mod(mean + np.median(dev) + period / 2, period) - period / 2)  # in [-period/2, period/2)
+        med = circular_median(ang, period)
         tol = tolerance(np.mod(ang - med + period / 2, period) - period / 2, "yaw")
         yaw = None if tol >= period / 2 else (round(med, 2), round(tol, 2))
 
@@ -263,6 +323,23 @@ def fit_prior(samples: list[tuple[ObjectModel, np.ndarray]], task: str, source: 
         if len(v) >= MIN_END_SAMPLES:
             med = float(np.median(v))
             ends[end] = (round(med, 4), round(tolerance(v - med, "end"), 4))
+    closes = {}
+    shut = [i for i in whole if closed[i] is not None]
+    if shut and len(shut) >= 0.6 * len(whole):
+        spread = lambda dev, name: round(max(1.4826 * float(np.median(np.abs(dev))), WINDOW_FLOOR[name]), 4)  # noqa: E731
+        v = np.array([closed[i]["along"] for i in shut])
+        closes = dict(along=round(folded_centre(v), 4))
+        window = dict(along=spread(v - closes["along"], "along"))
+        v = np.array([closed[i]["across"] for i in shut if i in use])
+        if len(v):
+            v = v if signed else np.abs(v)
+            closes["across"] = round(float(np.median(v)) if signed else folded_centre(v), 4)
+            window["across"] = spread(v - closes["across"], "across")
+        if yaw is not None:
+            v = np.array([closed[i]["yaw"] for i in shut])
+            closes["yaw"] = round(circular_median(v, period), 2)
+            window["yaw"] = spread(np.mod(v - closes["yaw"] + period / 2, period) - period / 2, "yaw")
+        closes["window"] = window
     kinds = dict(Counter(str(f.period_deg) for f in frames))
     notes = dict(symmetry_counts=kinds, complete_views=len(whole) if any(complete) else 0, polar_views=len(polar))
     if by_outcome:
@@ -272,7 +349,7 @@ def fit_prior(samples: list[tuple[ObjectModel, np.ndarray]], task: str, source: 
         notes.update(floors=FLOORS)
     return GraspPrior(task=task, yaw=yaw, yaw_period=period, across=stat(across, "across", not signed),
                       along=stat(along, "along", True), signed=signed, samples=len(samples), source=source,
-                      tolerance_from="outcomes" if by_outcome else "spread", notes=notes, ends=ends)
+                      tolerance_from="outcomes" if by_outcome else "spread", notes=notes, ends=ends, closes=closes)
 
 
 def fit_with_outcomes(grasps: list, task: str, source: str = ""):
@@ -290,7 +367,8 @@ def fit_with_outcomes(grasps: list, task: str, source: str = ""):
     if any(o is None for o in outcomes):
         raise ValueError(f"{task}: the attempts do not record each episode's success")
     outcomes = [bool(o) for o in outcomes]
-    prior = fit_prior([(m, tcp, info.get("frame")) for (m, tcp, info), ok in zip(grasps, outcomes) if ok], task, source,
+    prior = fit_prior([(m, tcp, info.get("frame"), info.get("closed_tcp")) for (m, tcp, info), ok in zip(grasps, outcomes) if ok],
+                      task, source,
                       absolute_at_centre=True)
     feats, ys, unstable = [], [], 0
     for (model, tcp, info), ok in zip(grasps, outcomes):

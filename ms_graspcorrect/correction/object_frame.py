@@ -194,9 +194,33 @@ def _handle_direction(model: ObjectModel, center: np.ndarray, radius: float, bey
     return mean / r
 
 
-def _face_axes(model: ObjectModel, rect_deg: float, min_gain: float = 1.3, bin_m: float = 0.001) -> float | None:
+def outline_solidity(xy: np.ndarray, cell: float = 0.001, close_px: int = 3) -> float:
+    """The area inside the outer outline of points ``xy`` (N, 2) over their convex hull's: about
+    1 for a convex outline, holes included (a square ring's), 0.7 for a plus shape. The points are
+    drawn on a ``cell`` grid and closed over ``close_px`` cells (back-projected pixels are sparse)."""
+    import cv2
+
+    if len(xy) < 3:
+        return 1.0
+    ij = np.floor((xy - xy.min(0)) / cell).astype(np.int32) + close_px + 1
+    img = np.zeros((int(ij[:, 1].max()) + close_px + 2, int(ij[:, 0].max()) + close_px + 2), np.uint8)
+    img[ij[:, 1], ij[:, 0]] = 255
+    img = cv2.morphologyEx(img, cv2.MORPH_CLOSE, np.ones((2 * close_px + 1, 2 * close_px + 1), np.uint8))
+    contours, _ = cv2.findContours(img, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if not contours:
+        return 1.0
+    outline = max(contours, key=cv2.contourArea)
+    hull = cv2.contourArea(cv2.convexHull(outline))
+    return float(cv2.contourArea(outline) / hull) if hull > 0 else 1.0
+
+
+def _face_axes(model: ObjectModel, rect_deg: float, min_gain: float = 1.3, bin_m: float = 0.001,
+               max_solidity: float = 0.85) -> float | None:
     """The angle (deg, mod 90) of the outline's faces when they are not the minimum-area
-    rectangle's sides (``rect_deg``), else ``None``.
+    rectangle's sides (``rect_deg``), else ``None``. Only for an outline that is not convex (its
+    area under ``max_solidity`` of its hull's: :func:`outline_solidity`): a convex one's faces are
+    its rectangle's sides. On InsertPeg-v2 a square ring's outline, with a finger over a part of it,
+    piled up 31 deg from its sides on 2 of 12 views, and its re-grasps were turned as far.
 
     Seen in its own frame, a shape of faces at right angles has its outline's points on few lines
     of constant x or y. The turn (0.5 deg steps) at which the outline's coordinates pile up most
@@ -204,7 +228,7 @@ def _face_axes(model: ObjectModel, rect_deg: float, min_gain: float = 1.3, bin_m
     rectangle's sides: a cross, whose minimum-area rectangle is turned 45 deg from its arms. A
     box's faces are its rectangle's sides; a round outline piles up nowhere."""
     edge = model.points[model.edge, :2].astype(np.float64)
-    if len(edge) < 12:
+    if len(edge) < 12 or outline_solidity(model.points[:, :2]) > max_solidity:
         return None
 
     def piles(deg: np.ndarray) -> np.ndarray:
