@@ -9,7 +9,7 @@ from collections.abc import Callable
 
 
 #: Errors that mean "the input is wrong", not "the package is wrong".
-USER_ERRORS = (ValueError, FileNotFoundError, FileExistsError, NotADirectoryError, IsADirectoryError, PermissionError, KeyError)
+USER_ERRORS = (ValueError, FileNotFoundError, FileExistsError, NotADirectoryError, IsADirectoryError, PermissionError)
 
 
 def guarded(run: Callable[[list[str] | None], object]) -> Callable[[list[str] | None], None]:
@@ -24,7 +24,7 @@ def guarded(run: Callable[[list[str] | None], object]) -> Callable[[list[str] | 
         except USER_ERRORS as e:
             if debug:
                 raise
-            msg = str(e.args[0]) if isinstance(e, KeyError) and e.args else str(e)
+            msg = str(e)
             print(f"error: {msg.splitlines()[0] if msg else type(e).__name__} (--debug for the traceback)", file=sys.stderr)
             raise SystemExit(2) from None
 

@@ -32,7 +32,7 @@ class Args(RayOptions):
     keyframe:<folder>, bc, bc:<path>, <file>.pt (TorchScript), module:factory."""
     conditions: tuple[str, ...] = correction_eval.CONDITIONS
     """without, with, oracle, with-gcbc, with-gcbc-no-prior, with-gcbc-override, with-policy-depth, with-no-prior, with-no-fitness-gate, with-proposal, with-minimal,
-    with-grasp-frame-gate, with-<detection ablation>."""
+    with-grasp-frame-gate, with-restore, with-<detection ablation>."""
     seed_sets: int = 3
     """Placement seed sets (the paper's 3 seeds); episode i of set s uses seed 1000 s + i."""
     episodes: int = 10
@@ -44,7 +44,7 @@ class Args(RayOptions):
     policy_dir: str = "results/policies"
     """Where `keyframe` and `bc` find <task>/keyframe.pt and <task>/bc.pt."""
     checkpoint: str | None = None
-    """GCBC checkpoint for the with-gcbc and with-gcbc-no-prior conditions."""
+    """GCBC checkpoint for the with-gcbc* conditions (default: the shipped one)."""
     grasp_prior: Path | None = None
     """A folder of grasp priors (<task>.json, as ms-graspcorrect-fit-prior writes them) or one prior
     file, used by every hooked condition but the *-no-prior ones in place of the packaged priors."""
@@ -77,8 +77,15 @@ def run(argv: list[str] | None = None) -> str:
     if args.summarize_only:
         from ms_graspcorrect.jsonl import read_results
 
+        if not args.out.is_dir():
+            raise FileNotFoundError(f"--out {args.out}: no such folder to summarize")
         rows = [r for p in sorted(args.out.glob("*.jsonl")) for r in read_results(p)]
     else:
+        from ms_graspcorrect.evaluation.checks import check_evaluation
+
+        prior = None if args.grasp_prior is None else str(args.grasp_prior)
+        check_evaluation(args.tasks, args.policies, args.conditions, args.seed_sets, args.episodes, args.first_seed_set,
+                         args.control_mode, args.checkpoint, args.policy_dir, prior, args.videos)
         from ms_graspcorrect.detection.selectors import vlm_selector_from_cli
 
         selector = vlm_selector_from_cli(args.vlm_base_url, args.vlm_model, args.vlm_api_key_env)
@@ -87,15 +94,16 @@ def run(argv: list[str] | None = None) -> str:
                                         args.control_mode, args.first_seed_set, progress=not args.quiet,
                                         blocking=args.blocking, selector=selector, fresh_scene=args.fresh_scene,
                                         ray=args.ray_options(),
-                                        grasp_prior=None if args.grasp_prior is None else str(args.grasp_prior))
+                                        grasp_prior=prior)
+    table = correction_eval.write_summary(rows, args.out, args.conditions)  # before the videos: kept if they fail
+    print(table)
+    if not args.summarize_only:
         for task in args.tasks:
             for pol in args.policies:
                 for cond in args.conditions:
                     for i in range(args.videos):
-                        correction_eval.record_video(task, pol, cond, i,
-                                                     args.out / "videos" / f"{task}_{pol}_{cond}_seed{i}.mp4", args.policy_dir)
-    table = correction_eval.write_summary(rows, args.out, args.conditions)
-    print(table)
+                        correction_eval.record_video(task, pol, cond, i, args.out / "videos" / f"{task}_{pol}_{cond}_seed{i}.mp4",
+                                                     args.policy_dir, checkpoint=args.checkpoint, grasp_prior=prior)
     return table
 
 

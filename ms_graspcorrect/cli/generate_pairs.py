@@ -55,10 +55,18 @@ class Args(RayOptions):
 def run(argv: list[str] | None = None) -> dict:
     """The command with its result returned (for scripts and tests); ``main`` is the console entry."""
     args = tyro.cli(Args, args=argv)
+    for task in args.tasks:  # every input checked before the first pair (and before any file)
+        check_task(task)
+    for name, value, least in (("--pairs", args.pairs, 1), ("--chunk-size", args.chunk_size, 1),
+                               ("--seed-start", args.seed_start, 0), ("--noise-seed", args.noise_seed, 0)):
+        if value < least:
+            raise ValueError(f"{name} must be at least {least}; got {value}")
+    if args.limit is not None and args.limit < 1:
+        raise ValueError(f"--limit must be at least 1; got {args.limit}")
+    if args.seed_start + args.pairs > 2 ** 32:
+        raise ValueError(f"--seed-start + --pairs must stay under 2**32 (ManiSkill's seeds); got {args.seed_start + args.pairs}")
     noise = GraspNoise(args.noise_position, args.noise_yaw_deg, args.noise_tilt_deg)
     seeds = range(args.seed_start, args.seed_start + args.pairs)
-    for task in args.tasks:  # every input checked before the first pair
-        check_task(task)
     report = {}
     for task in args.tasks:
         st = pairs.generate(task, args.out, seeds, noise=noise, noise_seed=args.noise_seed,

@@ -70,6 +70,9 @@ MIN_TOLERANCE = dict(yaw=5.0, across=0.05, along=0.1, end=0.005)
 #: deviation of theirs (1.4826 MAD), at least this (:attr:`GraspPrior.closes`): the nearest grasp
 #: inside their 3-sigma spread lay 3 mm from a ring wall's middle, where the hole clears by 1.8.
 WINDOW_FLOOR = dict(yaw=3.0, across=0.03, along=0.03)
+#: Grasps this far along the closing line from the object's middle (over its half extent) are
+#: not centred by the closing jaws: their target keeps to the window (:meth:`GraspPrior.target_window`).
+OFF_CENTRE = 0.25
 #: The ends' tolerance (m from the end seen) is fitted from this many samples at least.
 MIN_END_SAMPLES = 5
 
@@ -132,9 +135,15 @@ class GraspPrior:
         return {**closes, **(success.peak() if success is not None else {})}
 
     def target_window(self) -> dict:
-        """The tolerances a correction's target must also meet: the spread of where the
-        demonstrations' grasps closed (empty where not fitted, or with a success model)."""
-        return {} if self.success else dict(self.closes.get("window", {}))
+        """The tolerance along the closing line a correction's target must also meet where the
+        demonstrations' grasps closed off the object's middle that way (``along`` at least
+        :data:`OFF_CENTRE`: a ring's wall, which the closing jaws centre, not the ring): the spread of
+        where they closed. Empty otherwise (closing jaws centre the object; a tighter window there
+        moved PlaceCups-v1's mug re-grasps 1.5-2.6 mm and lost 4 of 30), or with a success model."""
+        window = self.closes.get("window", {})
+        if self.success or "along" not in window or self.closes.get("along", 0.0) < OFF_CENTRE:
+            return {}
+        return dict(along=window["along"])
 
     def accepts(self, features: dict[str, np.ndarray], frame: ObjectFrame, complete: bool = True,
                 scale: float = 1.0, aim: dict | None = None, window: dict | None = None) -> np.ndarray:

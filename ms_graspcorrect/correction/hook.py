@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import time
 import traceback
+import warnings
 from collections import deque
 
 import gymnasium as gym
@@ -175,7 +176,10 @@ class GraspCorrect(gym.Wrapper):
         # One grasp moment per grasp: a grasp kept closes over several steps with the jaws still
         # open, so the hook re-arms only once the policy has commanded them open again.
         armed = ~self.correcting & (self._count < self._limit) & self._released
-        closing = self.trigger.closing_open_jaws(self.env, a) & armed
+        finite = torch.isfinite(a).all(-1).cpu().numpy()
+        if not finite.all():  # nothing to judge a grasp by: the env gets the action untouched
+            warnings.warn(f"non-finite action for env(s) {np.nonzero(~finite)[0].tolist()}: passed on uncorrected", stacklevel=2)
+        closing = self.trigger.closing_open_jaws(self.env, a) & armed & finite
         if closing.any():
             frame = capture(self.env, [HAND_CAMERA])[HAND_CAMERA]
             for b in np.nonzero(closing)[0]:

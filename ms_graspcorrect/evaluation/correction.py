@@ -53,7 +53,7 @@ import torch
 
 from ms_graspcorrect.correction import CorrectionConfig, GraspCorrect
 from ms_graspcorrect.detection.detector import GraspDetector
-from ms_graspcorrect.envs import MAX_STEPS, check_task, episode_steps, make_env
+from ms_graspcorrect.envs import MAX_STEPS, episode_steps, make_env
 from ms_graspcorrect.evaluation.distributed import run_jobs
 from ms_graspcorrect.jsonl import append_row, open_append, read_results
 
@@ -80,11 +80,10 @@ def condition_config(condition: str, checkpoint: str | None = None, log_dir: str
     if condition in variants:
         return replace(cfg, **variants[condition]), None
     if condition in ("with-gcbc", "with-gcbc-no-prior", "with-gcbc-override"):
-        if checkpoint is None:
-            raise ValueError(f"condition {condition!r} needs --checkpoint (a GCBC checkpoint)")
-        if not Path(checkpoint).is_file():
-            raise FileNotFoundError(f"GCBC checkpoint not found: {checkpoint}")
-        cfg = replace(cfg, route="gcbc", checkpoint=str(checkpoint))
+        # Without --checkpoint: the shipped one (the hook's route="gcbc" default, docs/gcbc.md).
+        if checkpoint is not None and not Path(checkpoint).is_file():
+            raise FileNotFoundError(f"--checkpoint {checkpoint}: GCBC checkpoint not found")
+        cfg = replace(cfg, route="gcbc", checkpoint=None if checkpoint is None else str(checkpoint))
         more = {"with-gcbc-no-prior": dict(grasp_prior=None), "with-gcbc-override": dict(gcbc_override_mm=GCBC_OVERRIDE_MM)}
         return replace(cfg, **more.get(condition, {})), None
     name = condition.removeprefix("with-")
@@ -207,30 +206,30 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
     rebuild the scene at every reset (see :func:`run_episode`); ``ray``: run the episodes on Ray
     workers (:func:`~ms_graspcorrect.evaluation.distributed.run_on_ray`'s options, e.g.
     ``{"address": None, "workers": 2}``), this process still the only one that writes rows."""
-    from ms_graspcorrect.baselines.policies import check_policy_spec
-    from ms_graspcorrect.evaluation.identity import check_resume, job_identity, remember
+    from ms_graspcorrect.evaluation.checks import check_evaluation
+    from ms_graspcorrect.evaluation.identity import check_resume, identity_hash, job_identity, remember
 
-    out.mkdir(parents=True, exist_ok=True)
+    # Every input checked before anything is built or written (:mod:`.checks`).
+    check_evaluation(tasks, policies, conditions, seed_sets, episodes, first_seed_set, control_mode, checkpoint,
+                     policy_dir, grasp_prior)
     path = out / "episodes.jsonl"
     mode = "blocking" if blocking else "waiting"
-    key = lambda r: (r["task"], r["policy"], r["condition"], r["seed_set"], r["episode"])  # noqa: E731
     wanted = jobs(tasks, policies, conditions, seed_sets, episodes, first_seed_set)
-    # Every input checked before the first episode: conditions, checkpoint, policy files.
-    for task in tasks:
-        check_task(task)
-        for pol in policies:
-            check_policy_spec(pol, task, policy_dir)
     vlm = None if selector is None else selector.name
     idents = {(t, p, c): job_identity(t, p, c, control_mode, policy_dir, checkpoint, blocking, vlm, grasp_prior)
               for t in tasks for p in policies for c in conditions}
     if fresh_scene:
         for ident in idents.values():
             ident["fresh_scene"] = True
-    hashes = {job: remember(out, ident) for job, ident in idents.items()}
+    hashes = {job: identity_hash(ident) for job, ident in idents.items()}
     on_disk: dict[tuple, set] = defaultdict(set)
     for r in read_results(path):
-        on_disk[key(r)].add(r.get("run"))
+        on_disk[row_key(r)].add(r.get("run"))
+    # A refused run writes nothing: the identities are stored only once the resume is accepted.
     check_resume(out, on_disk, {j: hashes[j[:3]] for j in wanted}, {hashes[k]: v for k, v in idents.items()})
+    out.mkdir(parents=True, exist_ok=True)
+    for ident in idents.values():
+        remember(out, ident)
     done = {j for j in wanted if hashes[j[:3]] in on_disk.get(j, ())}
     todo = [j for j in wanted if j not in done]
     settings = dict(policy_dir=policy_dir, checkpoint=checkpoint, control_mode=control_mode, blocking=blocking,
@@ -248,12 +247,22 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
         run_jobs(todo, functools.partial(EpisodeRunner, **settings), write, ray, progress)
     # Rows of other runs sharing the file (more episodes, other tasks, another identity) stay out;
     # one row per job (two runs that raced on one folder may have written a twin).
-    rows, wanted = {}, set(wanted)
-    for r in read_results(path):
-        k = key(r)
-        if k in wanted and r.get("run") == hashes[k[:3]]:
-            rows.setdefault(k, r)
-    return list(rows.values())
+    wanted = set(wanted)
+    return distinct_rows(r for r in read_results(path) if row_key(r) in wanted and r.get("run") == hashes[row_key(r)[:3]])
+
+
+def row_key(r: dict) -> tuple:
+    """A row's job: (task, policy, condition, seed set, episode)."""
+    return r["task"], r["policy"], r["condition"], r["seed_set"], r["episode"]
+
+
+def distinct_rows(rows) -> list[dict]:
+    """One row per job, the first (two runs that raced on one folder, or a copied file, may hold a
+    twin): what every summary counts, live or ``--summarize-only``."""
+    out: dict[tuple, dict] = {}
+    for r in rows:
+        out.setdefault(row_key(r), r)
+    return list(out.values())
 
 
 def summarize(rows: list[dict]) -> dict:
@@ -371,6 +380,7 @@ def _task_order(t: str) -> tuple:
 
 
 def write_summary(rows: list[dict], out: Path, conditions=CONDITIONS) -> str:
+    rows = distinct_rows(rows)
     summary = summarize(rows)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     with (out / "summary.csv").open("w") as f:
@@ -398,14 +408,14 @@ def write_summary(rows: list[dict], out: Path, conditions=CONDITIONS) -> str:
 
 
 def record_video(task: str, policy_spec: str, condition: str, seed: int, path: Path, policy_dir: str = "results/policies",
-                 fps: int = 20) -> dict:
+                 fps: int = 20, checkpoint: str | None = None, grasp_prior: str | None = None) -> dict:
     """An mp4 of one episode from the env's render camera (rendering every step: slow, ~0.3 s a frame)."""
     import imageio.v2 as imageio
 
     from ms_graspcorrect.baselines.policies import load_policy
 
     env = make_env(task, render=True, max_episode_steps=episode_steps(task))
-    hook = hook_for(env, condition)
+    hook = hook_for(env, condition, checkpoint, grasp_prior=grasp_prior)
     frames: list = []
     row = run_episode(env, hook, load_policy(policy_spec, env, task, policy_dir), seed, max_steps=episode_steps(task),
                       frames=frames)

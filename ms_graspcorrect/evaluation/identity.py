@@ -44,8 +44,10 @@ def job_identity(task: str, policy: str, condition: str, control_mode: str, poli
         hook["grasp_prior"] = None if prior is None else bytes_digest(json.dumps(asdict(prior), sort_keys=True).encode())
         if detection is not None:
             hook["detection"] = asdict(detection)
-        if cfg.checkpoint:
-            hook["checkpoint"] = file_digest(cfg.checkpoint)
+        if cfg.route == "gcbc":
+            from ms_graspcorrect.weights import default_gcbc_checkpoint
+
+            hook["checkpoint"] = file_digest(cfg.checkpoint or default_gcbc_checkpoint())
         hook["vlm"] = vlm  # the selector's name (model @ URL), never its key
         if hook["max_corrections"] is None:  # the effective limit: a single-grasp task's stays 1
             hook["max_corrections"] = 1 if task_grasps(task) == 1 else f"the task's grasps (up to {task_grasps(task)})"
