@@ -60,15 +60,22 @@ def make_env(task: str, obs_mode: str = "state", render: bool = False, num_envs:
         task: one of :data:`TASK_IDS`, :data:`V2_TASK_IDS` or :data:`STOCK_TASK_IDS`.
         obs_mode: ManiSkill observation mode; ``"state"`` renders nothing and is ~50x faster.
         render: also set ``render_mode="rgb_array"`` for pictures and videos.
+        num_envs: parallel envs; more than 1 needs ``sim_backend="physx_cuda"`` (a GPU): ManiSkill's
+            CPU simulation runs one (``ValueError`` here, before anything is built).
         kwargs: passed to ``gym.make`` (they override the defaults here).
     """
     check_task(task)
+    backend = kwargs.get("sim_backend", "cpu")
+    if num_envs > 1 and backend in ("cpu", "physx_cpu"):
+        raise ValueError(f"num_envs={num_envs} needs ManiSkill's GPU simulation (sim_backend='physx_cuda'); its CPU "
+                         "simulation runs one env per process: use num_envs=1 (and one process per core, e.g. the "
+                         "evaluation's --ray-workers)")
     prepare_runtime()
     options = dict(
         obs_mode=obs_mode,
         control_mode="pd_joint_pos",
         robot_uids="panda_wristcam",
-        sim_backend="cpu" if num_envs == 1 else kwargs.pop("sim_backend", "cpu"),
+        sim_backend=kwargs.pop("sim_backend", "cpu"),
         num_envs=num_envs,
         max_episode_steps=episode_steps(task),
         render_mode="rgb_array" if render else None,

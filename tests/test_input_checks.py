@@ -139,3 +139,41 @@ def test_the_hook_passes_a_non_finite_action_on_untouched():
     assert any("non-finite action" in str(w.message) for w in caught)
     assert not hook.correcting.any() and not hook.records
     hook.close()
+
+
+def test_ctrl_c_ends_a_command_with_one_line_saying_how_to_go_on(capsys):
+    from ms_graspcorrect.cli.errors import guarded
+
+    def interrupted(argv):
+        raise KeyboardInterrupt
+
+    with pytest.raises(SystemExit) as e:
+        guarded(interrupted, kept="rows kept in out/episodes.jsonl", resume="rerun to resume")([])
+    err = capsys.readouterr().err.strip()
+    assert e.value.code == 130 and err == "interrupted: rows kept in out/episodes.jsonl; rerun to resume"
+
+
+def test_the_log_folder_keeps_to_its_bound_oldest_images_first(tmp_path):
+    import os
+
+    from ms_graspcorrect.correction import CorrectionConfig
+    from ms_graspcorrect.correction.records import bound_images
+
+    images = tmp_path / "images"
+    for k in range(5):
+        d = images / f"ep{k:04d}_env0_step{47 + 60 * k}"
+        d.mkdir(parents=True)
+        (d / "pre_grasp.png").write_bytes(b"\0" * 400_000)
+        os.utime(d, ns=(k * 10**9, k * 10**9))
+    assert bound_images(images, 1.0) == 3  # 2 MB -> 0.8 MB: the three oldest go
+    assert sorted(p.name for p in images.iterdir()) == ["ep0003_env0_step227", "ep0004_env0_step287"]
+    assert bound_images(images, 0.001) == 1 and len(list(images.iterdir())) == 1  # the newest stays
+    with pytest.raises(ValueError, match="max_log_mb"):
+        CorrectionConfig(max_log_mb=0)
+
+
+def test_several_envs_on_the_cpu_simulation_are_refused_before_anything_is_built():
+    from ms_graspcorrect.envs import make_env
+
+    with pytest.raises(ValueError, match="physx_cuda"):
+        make_env("StackCube-v1", obs_mode="rgb", num_envs=2)

@@ -21,7 +21,10 @@ import hashlib
 import json
 import os
 import random
+import signal
 import time
+import warnings
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -42,6 +45,43 @@ CHECKPOINT_FORMAT = "ms-graspcorrect-gcbc"
 CHECKPOINT_VERSION = 1
 #: The files of a run folder that ``overwrite`` deletes (eval.* are the CLI's held-out evaluation).
 RUN_FILES = ("checkpoint.pt", "train_log.jsonl", "config.json", "run.json", "eval.json", "eval.md")
+#: A checkpoint is also written once this long has passed since the last (s): an interruption
+#: that kills the process outright loses at most this much training.
+CHECKPOINT_SECONDS = 25.0
+
+
+@contextmanager
+def stop_signals():
+    """While training: SIGINT (Ctrl-C) and SIGTERM ask the loop to stop at the end of its step
+    (it then writes a checkpoint) instead of killing it; a second one kills as usual. Yields a
+    one-item list that holds the signal's name once one came. In the main thread only (elsewhere
+    signals cannot be caught, and nothing is installed)."""
+    import threading
+
+    got: list[str] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield got
+        return
+
+    def ask(signum, frame):
+        if got:  # the second: as without the handler
+            raise KeyboardInterrupt
+        got.append(signal.Signals(signum).name)
+
+    old = {sig: signal.signal(sig, ask) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield got
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Training stopped by a signal, its checkpoint written: ``step`` and ``checkpoint`` say where."""
+
+    def __init__(self, step: int, checkpoint: Path, signal_name: str):
+        super().__init__(f"{signal_name} at step {step}: checkpoint written to {checkpoint}")
+        self.step, self.checkpoint, self.signal_name = step, checkpoint, signal_name
 
 
 class RunExists(FileExistsError):
@@ -256,6 +296,8 @@ def train(config: TrainConfig, data: PairDataset | list, out: Path, resume: bool
     optimizer = torch.optim.Adam(policy.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     scheduler = lr_scheduler(optimizer, config)
     start = 0
+    if resume and not ckpt_path.exists():
+        warnings.warn(f"--resume: {ckpt_path} does not exist; nothing to resume, training starts at step 0", stacklevel=2)
     if resume and ckpt_path.exists():
         state = read_checkpoint(ckpt_path)
         saved = from_dict(state["config"])
@@ -277,8 +319,6 @@ def train(config: TrainConfig, data: PairDataset | list, out: Path, resume: bool
     if d.main:
         out.mkdir(parents=True, exist_ok=True)
         _check_identity(out, identity)
-        rows = [r for r in read_results(log_path) if r.get("step", 0) <= start]
-        _write_text_atomic(log_path, "".join(json.dumps(r) + "\n" for r in rows))
         _write_text_atomic(out / "config.json", json.dumps(to_dict(config), indent=1))
     extra = dict(train_seeds={t: sorted(set(int(s) for s in train_set.seeds[train_set.tasks == t]))
                               for t in sorted(set(train_set.tasks))},
@@ -288,8 +328,12 @@ def train(config: TrainConfig, data: PairDataset | list, out: Path, resume: bool
     policy.train()
     t0, last_t, last_step, step = time.perf_counter(), time.perf_counter(), start, start
     bar = tqdm(total=config.steps, initial=start, desc="train", disable=not (progress and d.main))
-    stopped = "steps"
-    with open_append(log_path) if d.main else open(os.devnull, "w") as log:
+    stopped, saved_at = "steps", time.perf_counter()
+    # The log is appended to, never rewritten: a resume marks where it took up (the steps after
+    # the checkpoint it resumes from are logged again after the mark).
+    with open_append(log_path) if d.main else open(os.devnull, "w") as log, stop_signals() as signalled:
+        if d.main and start > 0:
+            append_row(log, dict(step=start, resumed=True))
         while step < total:
             idx = stream(step)
             g = step_generator(config.seed, d.rank, step)
@@ -317,14 +361,23 @@ def train(config: TrainConfig, data: PairDataset | list, out: Path, resume: bool
             over_time = time_limit_s is not None and time.perf_counter() - t0 > time_limit_s
             if over_time:
                 stopped = "time_limit"
-            if d.world > 1 and time_limit_s is not None:
-                flag = torch.tensor([float(over_time)])
+            if d.world > 1:  # every rank stops at the same step
+                flag = torch.tensor([float(over_time), float(bool(signalled))])
                 dist.all_reduce(flag, op=dist.ReduceOp.MAX)
-                over_time = bool(flag.item())
-            if d.main and (step % config.checkpoint_every == 0 or step == total or over_time):
+                over_time = bool(flag[0].item())
+                if flag[1].item() and not signalled:
+                    signalled.append("SIGTERM")
+            if signalled:
+                stopped = "signal"
+            due = step % config.checkpoint_every == 0 or time.perf_counter() - saved_at >= CHECKPOINT_SECONDS
+            if d.main and (due or step == total or over_time or signalled):
                 save_checkpoint(ckpt_path, policy, optimizer, scheduler, step, extra)
-            if over_time:
+                saved_at = time.perf_counter()
+            if over_time or signalled:
                 break
+    if signalled:
+        bar.close()
+        raise TrainingInterrupted(step, ckpt_path, signalled[0])
     bar.close()
     seconds = time.perf_counter() - t0
     if d.world > 1:

@@ -1,6 +1,8 @@
 """How the command-line tools fail: a user error (a bad file, spec, condition or flag, a run that
 does not match its output folder) prints one line and exits with status 2; ``--debug`` (any
-position) shows the traceback instead. Anything else is a bug and keeps its traceback."""
+position, every command; not in ``--help``, which is tyro's) shows the traceback instead. Anything
+else is a bug and keeps its traceback. Ctrl-C prints one line saying what was kept and how to go
+on, and exits with status 130."""
 
 from __future__ import annotations
 
@@ -12,8 +14,11 @@ from collections.abc import Callable
 USER_ERRORS = (ValueError, FileNotFoundError, FileExistsError, NotADirectoryError, IsADirectoryError, PermissionError)
 
 
-def guarded(run: Callable[[list[str] | None], object]) -> Callable[[list[str] | None], None]:
-    """A console entry point around ``run(argv)`` (see the module docstring)."""
+def guarded(run: Callable[[list[str] | None], object], kept: str = "what was written so far is kept",
+            resume: str = "run the same command again to go on") -> Callable[[list[str] | None], None]:
+    """A console entry point around ``run(argv)`` (see the module docstring). Ctrl-C (or an
+    interruption a stage reports as :class:`KeyboardInterrupt`) ends it with one line: the
+    interruption's own message or ``kept``, then ``resume``, and status 130."""
 
     def main(argv: list[str] | None = None) -> None:
         argv = list(sys.argv[1:] if argv is None else argv)
@@ -21,6 +26,12 @@ def guarded(run: Callable[[list[str] | None], object]) -> Callable[[list[str] | 
         argv = [a for a in argv if a != "--debug"]
         try:
             run(argv)  # console scripts exit with what main returns: nothing means status 0
+        except KeyboardInterrupt as e:
+            if debug:
+                raise
+            said = str(e) or kept
+            print(f"\ninterrupted: {said}; {resume}", file=sys.stderr)
+            raise SystemExit(130) from None
         except USER_ERRORS as e:
             if debug:
                 raise

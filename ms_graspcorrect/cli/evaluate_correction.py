@@ -107,7 +107,7 @@ def run(argv: list[str] | None = None) -> str:
     return table
 
 
-main = guarded(run)
+main = guarded(run, kept="the episodes written so far are kept in <out>/episodes.jsonl", resume="run the same command again to resume")
 
 
 if __name__ == "__main__":

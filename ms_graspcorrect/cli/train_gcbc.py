@@ -41,7 +41,9 @@ class Args:
     lam: float | None = None
     """Override lambda, the weight of the position term of the loss (paper: 0.2)."""
     lr: float | None = None
+    """Override the preset's learning rate (Adam)."""
     warmup_steps: int | None = None
+    """Override the preset's linear warm-up steps."""
     lr_schedule: Literal["constant", "cosine"] | None = None
     """After the warm-up: constant (the paper; the presets) or cosine decay to 0 at --steps."""
     goal: Literal["real", "composed"] = "real"
@@ -53,6 +55,7 @@ class Args:
     reverse_pairs: bool | None = None
     """Override: also train on reversed pairs."""
     seed: int | None = None
+    """Override the training seed (batches, augmentation and diffusion noise)."""
     resume: bool = False
     """Continue from <out>/checkpoint.pt if it exists (same config and data; only steps may differ)."""
     overwrite: bool = False
@@ -68,6 +71,7 @@ class Args:
     eval_samples: int = 8
     """Reverse chains averaged per correction at evaluation."""
     quiet: bool = False
+    """No progress bar."""
 
 
 def build_config(args: Args):
@@ -111,7 +115,7 @@ def run(argv: list[str] | None = None) -> dict:
     return res
 
 
-main = guarded(run)
+main = guarded(run, kept="the last checkpoint is kept", resume="add --resume to the same command to go on from it")
 
 
 if __name__ == "__main__":

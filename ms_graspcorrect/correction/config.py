@@ -98,7 +98,11 @@ class CorrectionConfig:
             most each (it re-arms when the jaws open again). ``None`` (default): as many as the
             task has grasps (its ``grasps_needed`` at reset, e.g. PlaceCups-v2's 1-3 mugs; 1 for
             a single-grasp task).
-        log_dir: write corrections.jsonl and the stage images here.
+        log_dir: write corrections.jsonl and the stage images here (about 2.5 MB of PNGs a
+            record: the two frames, the detector's eight annotated rounds and the goal image;
+            measured on StackBlocks-v1, docs/reliability.md).
+        max_log_mb: bound the images under ``log_dir`` to this many MB: the oldest records'
+            images are deleted first, their rows in corrections.jsonl are kept. ``None``: no bound.
         rerun_path: also write a rerun recording (.rrd) here.
     """
 
@@ -138,6 +142,7 @@ class CorrectionConfig:
     max_records: int | None = 100
     max_corrections: int | None = None
     log_dir: str | None = None
+    max_log_mb: float | None = None
     rerun_path: str | None = None
 
     def __post_init__(self):
@@ -157,6 +162,8 @@ class CorrectionConfig:
             raise ValueError(f"max_corrections must be >= 0 or None; got {self.max_corrections}")
         if not 0 <= self.fitness_margin <= 1:
             raise ValueError(f"fitness_margin must be between 0 and 1; got {self.fitness_margin}")
+        if self.max_log_mb is not None and not self.max_log_mb > 0:
+            raise ValueError(f"max_log_mb must be > 0 or None; got {self.max_log_mb}")
         if self.max_shift <= 0 or self.max_turn_deg <= 0 or self.stage_budget_s <= 0:
             raise ValueError("max_shift, max_turn_deg and stage_budget_s must be > 0")
         if not (0 <= self.min_shift < self.max_shift and 0 <= self.min_turn_deg < self.max_turn_deg):

@@ -80,6 +80,8 @@ class RecordWriter:
                     save_png(img_dir / f"{name}.png", img)
             with open_append(folder / "corrections.jsonl") as f:
                 append_row(f, rec.to_json())
+            if getattr(c, "max_log_mb", None) is not None:
+                bound_images(folder / "images", c.max_log_mb)
         if c.rerun_path is not None:
             self._write_rerun(rec)
 
@@ -110,3 +112,20 @@ class RecordWriter:
     def close(self) -> None:
         if self._rerun is not None:
             self._rerun.flush()
+
+
+def bound_images(images: Path, max_mb: float) -> int:
+    """Delete the oldest record folders under ``images`` (first written first) until their PNGs take
+    at most ``max_mb`` MB, the newest always kept; returns how many were deleted."""
+    import shutil
+
+    folders = sorted((p for p in images.iterdir() if p.is_dir()), key=lambda p: (p.stat().st_mtime_ns, p.name)) \
+        if images.is_dir() else []
+    sizes = [sum(f.stat().st_size for f in d.iterdir()) for d in folders]
+    total, dropped = sum(sizes), 0
+    for d, size in zip(folders[:-1], sizes[:-1]):
+        if total <= max_mb * 1e6:
+            break
+        shutil.rmtree(d, ignore_errors=True)
+        total, dropped = total - size, dropped + 1
+    return dropped

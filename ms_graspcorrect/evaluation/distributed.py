@@ -86,9 +86,14 @@ def run_jobs(todo: list, make_runner: Callable, write: Callable, ray: dict | Non
     if ray is not None:
         return run_on_ray(todo, make_runner, write, progress=progress, cell=cell, unit=unit, **ray)
     runner = make_runner()
+    bar = tqdm(todo, desc=unit, disable=not progress)
+    # The first job compiles the renderer's shaders (10-60 s on a CPU): say so, not a stuck 0%.
+    bar.set_postfix_str("first one warms up the renderer" if todo else "")
     try:
-        for job in tqdm(todo, desc=unit, disable=not progress):
+        for k, job in enumerate(bar):
             write(job, runner.run(job))
+            if k == 0:
+                bar.set_postfix_str("")
     finally:
         runner.close()
 

@@ -39,7 +39,7 @@ def job_identity(task: str, policy: str, condition: str, control_mode: str, poli
     spec = condition_config(condition, checkpoint, blocking=blocking, grasp_prior=grasp_prior)
     if spec is not None:
         cfg, detection = spec
-        hook = {k: v for k, v in asdict(cfg).items() if k not in ("log_dir", "rerun_path", "keep_images", "grasp_prior")}
+        hook = {k: v for k, v in asdict(cfg).items() if k not in ("log_dir", "max_log_mb", "rerun_path", "keep_images", "grasp_prior")}
         prior = resolve_prior(cfg.grasp_prior, task)
         hook["grasp_prior"] = None if prior is None else bytes_digest(json.dumps(asdict(prior), sort_keys=True).encode())
         if detection is not None:

@@ -81,3 +81,52 @@ def test_training_never_replaces_a_run_silently(pair_root, tmp_path, capsys):
     assert not (out / "eval.json").exists()
     assert [json.loads(x)["step"] for x in (out / "train_log.jsonl").read_text().splitlines()] == [1]
     refused([*base, "--resume", "--overwrite"], "exclude each other")
+
+
+def test_a_signal_mid_training_keeps_its_step_and_a_resume_keeps_the_log(pair_root, tmp_path, monkeypatch):
+    """SIGINT 200 steps in: the loop stops at the end of its step with a checkpoint there (nothing
+    lost), ``--resume`` continues from it and the log keeps every earlier row; meanwhile a
+    checkpoint is also written every CHECKPOINT_SECONDS (a kill loses at most that)."""
+    import os
+    import signal
+    import threading
+    import time
+
+    from ms_graspcorrect.training import trainer
+    from ms_graspcorrect.training.data import PairDataset
+
+    from .conftest import tiny_config
+
+    data = PairDataset.load([pair_root[0]], image_size=32)
+    out = tmp_path / "run"
+    cfg = tiny_config(steps=2000, batch_size=4, log_every=5, checkpoint_every=100000)
+    monkeypatch.setattr(trainer, "CHECKPOINT_SECONDS", 0.5)
+    seen_time_checkpoint = []
+
+    def interrupt_at_200():
+        log = out / "train_log.jsonl"
+        while True:
+            time.sleep(0.01)
+            rows = [json.loads(x) for x in log.read_text().splitlines()] if log.exists() else []
+            if not seen_time_checkpoint and (out / "checkpoint.pt").exists():
+                seen_time_checkpoint.append(True)
+            if rows and rows[-1]["step"] >= 200:
+                os.kill(os.getpid(), signal.SIGINT)
+                return
+
+    watcher = threading.Thread(target=interrupt_at_200, daemon=True)
+    watcher.start()
+    with pytest.raises(trainer.TrainingInterrupted) as e:
+        trainer.train(cfg, data, out, device="cpu", progress=False)
+    watcher.join(5)
+    assert e.value.signal_name == "SIGINT" and 200 <= e.value.step < 2000
+    assert read_checkpoint(out / "checkpoint.pt")["step"] == e.value.step  # saved where it stopped
+    assert seen_time_checkpoint  # written on time before the signal, though checkpoint_every is 100000
+    before = (out / "train_log.jsonl").read_text().splitlines()
+    res = trainer.train(tiny_config(steps=e.value.step + 10, batch_size=4, log_every=5, checkpoint_every=100000),
+                        data, out, resume=True, device="cpu", progress=False)
+    assert (res["start_step"], res["step"]) == (e.value.step, e.value.step + 10)
+    after = (out / "train_log.jsonl").read_text().splitlines()
+    assert after[:len(before)] == before and json.loads(after[len(before)]) == dict(step=e.value.step, resumed=True)
+    with pytest.warns(UserWarning, match="nothing to resume"):
+        trainer.train(tiny_config(steps=1, batch_size=4), data, tmp_path / "fresh", resume=True, device="cpu", progress=False)
