@@ -177,3 +177,16 @@ def test_several_envs_on_the_cpu_simulation_are_refused_before_anything_is_built
 
     with pytest.raises(ValueError, match="physx_cuda"):
         make_env("StackCube-v1", obs_mode="rgb", num_envs=2)
+
+
+def test_help_names_debug_and_videos_get_the_checkpoint(tmp_path, capsys):
+    from ms_graspcorrect.cli import evaluate_correction
+    from ms_graspcorrect.evaluation.correction import record_video
+
+    with pytest.raises(SystemExit) as e:
+        evaluate_correction.main(["--help"])
+    assert e.value.code == 0 and "--debug" in capsys.readouterr().out
+    # The videos' hook is built with the evaluation's checkpoint (it used to be built without:
+    # "condition 'with-gcbc' needs --checkpoint" after the whole evaluation).
+    with pytest.raises(FileNotFoundError, match="nope.pt"):
+        record_video("StackCube-v1", "expert", "with-gcbc", 0, tmp_path / "v.mp4", checkpoint=str(tmp_path / "nope.pt"))

@@ -26,6 +26,10 @@ def guarded(run: Callable[[list[str] | None], object], kept: str = "what was wri
         argv = [a for a in argv if a != "--debug"]
         try:
             run(argv)  # console scripts exit with what main returns: nothing means status 0
+        except SystemExit as e:  # tyro's --help: add the flag it does not know of
+            if e.code in (0, None) and ("-h" in argv or "--help" in argv):
+                print("  --debug  (any position) show the traceback of an error instead of one line")
+            raise
         except KeyboardInterrupt as e:
             if debug:
                 raise

@@ -157,14 +157,14 @@ class GraspPrior:
         hand) and the frame was not fitted to a round object's visible rim, the offsets are
         measured on a part of the object only and are not checked: only the yaw is."""
         aim, window = aim or {}, window or {}
-        tol = lambda name, t: min(scale * t, window.get(name, np.inf))  # noqa: E731
+        within = lambda name, t: min(scale * t, window.get(name, np.inf))  # noqa: E731  (a tolerance)
         ok = np.ones(len(features["yaw"]), bool)
         if complete or frame.measurable:
             across = features["across"] if (self.signed and frame.polarity) else np.abs(features["across"])
             mean = aim.get("across", self.across[0])
             mean = mean if (frame.polarity or not self.signed) else abs(mean)
-            ok &= np.abs(across - mean) <= tol("across", self.across[1])
-            ok &= np.abs(features["along"] - aim.get("along", self.along[0])) <= tol("along", self.along[1])
+            ok &= np.abs(across - mean) <= within("across", self.across[1])
+            ok &= np.abs(features["along"] - aim.get("along", self.along[0])) <= within("along", self.along[1])
         else:  # one end of the long axis seen: the distance from it
             for end, (med, tol) in self.ends.items():
                 v = np.asarray(features.get(f"from_{end}", np.nan), dtype=np.float64)
@@ -172,7 +172,7 @@ class GraspPrior:
         if self.yaw is not None and frame.period_deg is not None:
             period = min(frame.period_deg, self.yaw_period, 180.0)
             diff = np.abs(np.mod(features["yaw"] - aim.get("yaw", self.yaw[0]) + period / 2, period) - period / 2)
-            ok &= diff <= tol("yaw", self.yaw[1])
+            ok &= diff <= within("yaw", self.yaw[1])
         return ok
 
     @property

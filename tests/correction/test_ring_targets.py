@@ -104,3 +104,20 @@ def test_a_ring_re_grasp_lands_where_the_policy_believes_it_holds_the_ring(seed)
     assert np.linalg.norm(p[:2] - p_ref[:2]) < 2.5
     assert abs((yaw - yaw_ref + 45) % 90 - 45) < 5.0
     hook.close()
+
+
+def test_a_prior_with_end_distances_checks_a_target_on_a_one_end_view():
+    """A prior with ``ends`` (a peg's distances from its seen end) and a target window: the check
+    on a view that sees one end ran into the loop variable that shadowed the window's helper
+    (every PegInsertionSide-v1 correction ended in ``TypeError`` for a while)."""
+    from ms_graspcorrect.correction.grasp_prior import GraspPrior
+    from ms_graspcorrect.correction.object_frame import ObjectFrame
+
+    prior = GraspPrior(task="peg", yaw=(90.0, 30.0), yaw_period=180.0, across=(0.6, 0.3), along=(0.0, 1.0), signed=True,
+                       samples=10, ends={"dark": (0.05, 0.015)}, closes={"along": 0.5, "window": {"along": 0.05}})
+    frame = ObjectFrame(np.zeros(2), np.array([1.0, 0.0]), np.array([0.2, 0.02]), 180.0, True, ends=(True, False),
+                        span=(-0.1, 0.05))
+    feats = dict(yaw=np.array([90.0, 40.0]), across=np.array([0.6, 0.6]), along=np.array([0.0, 0.0]),
+                 from_dark=np.array([0.05, 0.05]), from_bright=np.array([np.nan, np.nan]))
+    ok = prior.accepts(feats, frame, complete=False, scale=0.15, aim=prior.target_aim(), window=prior.target_window())
+    assert ok.tolist() == [True, False]  # the second is turned 50 deg from the prior's yaw
