@@ -190,3 +190,21 @@ def test_help_names_debug_and_videos_get_the_checkpoint(tmp_path, capsys):
     # "condition 'with-gcbc' needs --checkpoint" after the whole evaluation).
     with pytest.raises(FileNotFoundError, match="nope.pt"):
         record_video("StackCube-v1", "expert", "with-gcbc", 0, tmp_path / "v.mp4", checkpoint=str(tmp_path / "nope.pt"))
+
+
+def test_train_gcbc_names_a_bad_flag_before_it_reads_anything(tmp_path, capsys):
+    from ms_graspcorrect.cli import train_gcbc
+
+    out = tmp_path / "run"
+    _refused(train_gcbc.main, ["--data", str(tmp_path / "none"), "--out", str(out)], capsys, "--data")
+    tmp_path.joinpath("pairs").mkdir()
+    _refused(train_gcbc.main, ["--data", str(tmp_path / "pairs"), "--out", str(out), "--steps", "0"], capsys,
+             "--steps must be > 0")
+    assert not out.exists()
+
+
+def test_seconds_per_seed_leaves_the_warm_up_out():
+    from ms_graspcorrect.training.pairs import GenerationStats
+
+    assert GenerationStats(pairs=5, seconds=50.0, warmup=30.0, warm_seeds=1).seconds_per_seed == 5.0
+    assert GenerationStats(pairs=1, seconds=30.0, warmup=30.0, warm_seeds=1).seconds_per_seed == 30.0

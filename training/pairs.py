@@ -120,11 +120,18 @@ class GenerationStats:
     skipped: list[dict] = field(default_factory=list)
     seconds: float = 0.0
     chunks: int = 0
+    #: seconds of each process's first seed, which also builds its env and compiles the
+    #: renderer's shaders (10-60 s on a CPU), and how many such seeds there were
+    warmup: float = 0.0
+    warm_seeds: int = 0
 
     @property
     def seconds_per_seed(self) -> float | None:
-        """None when no seed was generated."""
+        """Seconds a seed once warm (each process's first seed left out, when there are others);
+        None when no seed was generated."""
         n = self.pairs + len(self.skipped)
+        if n > self.warm_seeds > 0:
+            return (self.seconds - self.warmup) / (n - self.warm_seeds)
         return self.seconds / n if n else None
 
 
@@ -184,19 +191,25 @@ class PairRunner:
         from ms_graspcorrect.grasp_moment import robot_segmentation_ids
 
         task, block = job
-        if task != self.task:
+        fresh = task != self.task
+        if fresh:
             self.close()
             self.task, self.env = task, self.given if self.given is not None else make_env(task)
             self.noisy = ScriptedExpert(self.env, noise=self.noise, noise_seed=self.noise_seed)
             self.clean = ScriptedExpert(self.env)
             self.robot_ids = robot_segmentation_ids(self.env)
         pairs, skips, t0 = [], [], time.perf_counter()
+        warm = None
         for seed in block:
+            t_seed = time.perf_counter()
             res = generate_pair(self.env, self.noisy, self.clean, int(seed))
             (pairs if isinstance(res, Pair) else skips).append(res)
+            if fresh and warm is None:
+                warm = time.perf_counter() - t_seed
             if self.progress is not None:
                 self.progress.update(1)
-        return pairs, skips, time.perf_counter() - t0, self.robot_ids
+                self.progress.set_postfix_str("")
+        return pairs, skips, time.perf_counter() - t0, self.robot_ids, warm
 
     def close(self) -> None:
         if self.env is not None and self.env is not self.given:
@@ -239,8 +252,10 @@ def generate(task: str, out: Path, seeds: Sequence[int], noise=None, noise_seed:
     start = time.perf_counter()
 
     def write(job: tuple, result: tuple) -> None:  # the only writer of the task folder
-        pairs, skips, seconds, robot_ids = result
+        pairs, skips, seconds, robot_ids, warm = result
         write_chunk(task_dir, task, list(job[1]), pairs, skips, robot_ids, noise, noise_seed, seconds=seconds)
+        if warm is not None:
+            stats.warmup, stats.warm_seeds = stats.warmup + warm, stats.warm_seeds + 1
         stats.pairs += len(pairs)
         stats.skipped += skips
         stats.chunks += 1
@@ -252,6 +267,7 @@ def generate(task: str, out: Path, seeds: Sequence[int], noise=None, noise_seed:
                    cell=lambda job: job[0], unit=f"{task} chunks", **ray)
     else:
         bar = tqdm(total=len(todo), desc=task, disable=not progress)
+        bar.set_postfix_str("first one warms up the renderer")
         runner = PairRunner(noise, noise_seed, env, progress=bar)
         try:
             for job in blocks:

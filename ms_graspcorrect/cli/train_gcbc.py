@@ -94,6 +94,15 @@ def run(argv: list[str] | None = None) -> dict:
 
     if args.resume and args.overwrite:
         raise ValueError("--resume and --overwrite exclude each other")
+    for path in args.data:  # every input checked before the data load and before any file
+        if not path.exists():
+            raise FileNotFoundError(f"--data {path}: no such file or folder")
+    for name in ("steps", "batch_size", "warmup_steps", "threads", "time_limit_min", "lr"):
+        value = getattr(args, name)
+        if value is not None and not (value > 0 or (name == "warmup_steps" and value == 0)):
+            raise ValueError(f"--{name.replace('_', '-')} must be {'>= 0' if name == 'warmup_steps' else '> 0'}; got {value}")
+    if args.eval_samples < 1:
+        raise ValueError(f"--eval-samples must be at least 1; got {args.eval_samples}")
     check_run_folder(args.out, args.resume, args.overwrite)  # before the data load
     if args.threads:
         torch.set_num_threads(args.threads)
