@@ -31,6 +31,7 @@ import runpy
 import sys
 
 import ms_graspcorrect  # noqa: F401  (registers the tasks)
+from ms_graspcorrect.correction.recording import OUTER_RECORDER_MESSAGE, outer_recorder  # noqa: F401  (its old home)
 
 #: Where a bare tool name is looked for, in this order (``mani_skill.<package>.<name>``).
 TOOL_PACKAGES = ("trajectory", "examples", "examples.benchmarking", "utils")
@@ -85,35 +86,6 @@ def main(argv: list[str] | None = None) -> None:
         _exec_tool(module, sys.modules["__main__"].__dict__, "__main__")
     else:  # called from Python: a process spawned by the tool will not have the tasks registered
         runpy.run_module(module, run_name="__main__", alter_sys=True)
-
-
-def outer_recorder(wrapper):
-    """The ManiSkill ``RecordEpisode`` wrapped around ``wrapper`` whose method is calling into it
-    now (found on the call stack), or ``None``. A wrapper does not know its outer wrappers; the
-    call stack of its ``reset`` does."""
-    from mani_skill.utils.wrappers.record import RecordEpisode
-
-    frame = sys._getframe(1)
-    while frame is not None:
-        code = frame.f_code
-        if code.co_argcount and code.co_varnames[0] == "self":
-            obj = frame.f_locals.get("self")
-            if isinstance(obj, RecordEpisode):
-                inner = obj.env
-                while inner is not None:
-                    if inner is wrapper:
-                        return obj
-                    inner = getattr(inner, "env", None)
-        frame = frame.f_back
-    return None
-
-
-OUTER_RECORDER_MESSAGE = (
-    "RecordEpisode(GraspCorrect(env)) records the policy's actions, which the hook ignores while it re-grasps "
-    "(with blocking=True, one action for a whole correction's sub-steps), so its trajectories do not replay. "
-    "Put the recorder inside the hook: GraspCorrect(RecordEpisode(env, output_dir, ...), config), "
-    "or use ms_graspcorrect.maniskill.record_episode(env, output_dir, config, ...)."
-)
 
 
 def record_episode(env, output_dir: str, config=None, **record_kwargs):

@@ -55,6 +55,7 @@ from .execution import check_correction, plan_regrasp
 from .grasp_choice import ChoiceConfig, choose_grasp, gate_on_frame, route_override
 from .grasp_prior import ObjectFrame, resolve_prior
 from .proposal import compose_goal, route_proposal
+from .recording import OUTER_RECORDER_MESSAGE, outer_recorder
 from .records import CorrectionRecord, RecordWriter
 from .routes import ActionRoute, make_route
 from .second_look import follow_object, object_rise
@@ -121,8 +122,6 @@ class GraspCorrect(gym.Wrapper):
         self._last_open = torch.ones(b)
 
     def reset(self, **kwargs):
-        from ms_graspcorrect.maniskill import OUTER_RECORDER_MESSAGE, outer_recorder
-
         if outer_recorder(self) is not None:  # it would record the policy's ignored actions
             raise ValueError(OUTER_RECORDER_MESSAGE)
         for b, rec in enumerate(self._active):  # a correction the episode's end cut off

@@ -49,7 +49,7 @@ def check_evaluation(tasks, policies, conditions, seed_sets: int, episodes: int,
     from ms_graspcorrect.baselines.policies import check_policy_spec
     from ms_graspcorrect.correction.grasp_prior import resolve_prior
     from ms_graspcorrect.envs import check_task
-    from ms_graspcorrect.evaluation.correction import condition_config
+    from ms_graspcorrect.evaluation.conditions import condition_config
 
     for name, values in (("--tasks", tasks), ("--policies", policies), ("--conditions", conditions)):
         if not values:

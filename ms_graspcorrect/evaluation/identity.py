@@ -30,7 +30,7 @@ def job_identity(task: str, policy: str, condition: str, control_mode: str, poli
                  checkpoint: str | None = None, blocking: bool = False, vlm: str | None = None,
                  grasp_prior: str | None = None) -> dict:
     """The identity of a (task, policy, condition) job (see the module docstring)."""
-    from ms_graspcorrect.evaluation.correction import condition_config
+    from ms_graspcorrect.evaluation.conditions import condition_config
 
     ident: dict = dict(version=package_version(), control_mode=control_mode, policy=policy)
     pfile = policy_file(policy, task, policy_dir)
