@@ -81,11 +81,11 @@ def run(argv: list[str] | None = None) -> str:
             raise FileNotFoundError(f"--out {args.out}: no such folder to summarize")
         rows = [r for p in sorted(args.out.glob("*.jsonl")) for r in read_results(p)]
     else:
-        from ms_graspcorrect.evaluation.checks import check_evaluation
+        from ms_graspcorrect.evaluation.checks import check_counts
 
         prior = None if args.grasp_prior is None else str(args.grasp_prior)
-        check_evaluation(args.tasks, args.policies, args.conditions, args.seed_sets, args.episodes, args.first_seed_set,
-                         args.control_mode, args.checkpoint, args.policy_dir, prior, args.videos)
+        # --videos here; evaluate() checks every other input (once) before it builds or writes anything.
+        check_counts(args.seed_sets, args.episodes, args.first_seed_set, args.videos)
         from ms_graspcorrect.detection.selectors import vlm_selector_from_cli
 
         selector = vlm_selector_from_cli(args.vlm_base_url, args.vlm_model, args.vlm_api_key_env)

@@ -149,8 +149,8 @@ def _closed_grasp(u, states: list, t: int, t_view: int, seg: int, max_steps: int
     pose = lambda: obj.pose.to_transformation_matrix()[0].cpu().numpy().astype(np.float64)  # noqa: E731
     u.set_state_dict(_rename_robot(states[max(t_view, 0)], u))
     seen = pose()
-    last, k = None, t
-    for k in range(t + 1, min(t + max_steps, len(states) - 1) + 1):
+    last = None
+    for k in range(t, min(t + max_steps, len(states) - 1) + 1):  # from t: a trajectory may end there
         u.set_state_dict(_rename_robot(states[k], u))
         fingers = float(u.agent.robot.get_qpos()[0, -2:].mean())
         if last is not None and k >= t + 2 and abs(fingers - last) < still:

@@ -276,10 +276,10 @@ def _at_prior(poses: np.ndarray, frame: ObjectFrame, model: ObjectModel, prior: 
         # rest of its task from the grasp it believes expects the object on the side it grasped
         # (a ring's re-grasp on the far wall put its centre 42 mm from where the policy held it).
         rel = poses[:, :2, 3] - frame.center
-        side = lambda v: np.where(v < 0, -1.0, 1.0)  # noqa: E731
-        sign = np.sign(x @ frame.major + 1e-12) if (prior.signed and frame.polarity) else side((rel * x).sum(1))
+        side_of = lambda v: np.where(v < 0, -1.0, 1.0)  # noqa: E731
+        sign = np.sign(x @ frame.major + 1e-12) if (prior.signed and frame.polarity) else side_of((rel * x).sum(1))
         d = x * (across * frame.half_extent(x, model) * sign)[:, None]
-        d += y * (along * frame.half_extent(y, model) * side((rel * y).sum(1)))[:, None]
+        d += y * (along * frame.half_extent(y, model) * side_of((rel * y).sum(1)))[:, None]
         out[:, :2, 3] = frame.center + d
         return out
     for end, side in (("bright", 1), ("dark", 0)):

@@ -80,7 +80,7 @@ class RecordWriter:
                     save_png(img_dir / f"{name}.png", img)
             with open_append(folder / "corrections.jsonl") as f:
                 append_row(f, rec.to_json())
-            if getattr(c, "max_log_mb", None) is not None:
+            if c.max_log_mb is not None:
                 bound_images(folder / "images", c.max_log_mb)
         if c.rerun_path is not None:
             self._write_rerun(rec)
