@@ -140,9 +140,8 @@ def _closed_grasp(u, states: list, t: int, t_view: int, seg: int, max_steps: int
     saw it: the TCP (4, 4) once the fingers stopped closing (moved under ``still`` m a step, or
     ``max_steps`` after ``t``), carried back with the object's own move since ``t_view`` (the
     simulator's pose of it). A policy's hand can still be moving at its grasp moment, and its jaws
-    can push the object while they close: InsertPeg-v2's expert issues its close 10-15 mm short of
-    where its grasp ends, and the ring slides 8 mm under it. ``None`` where the object's pose cannot
-    be read."""
+    can push the object while they close: InsertPeg-v2's expert issues its close before its hand has
+    arrived, and its jaws slide the ring. ``None`` where the object's pose cannot be read."""
     obj = u.segmentation_id_map.get(int(seg))
     if obj is None or not hasattr(obj, "pose"):
         return None
