@@ -140,12 +140,13 @@ class PandaIK:
             pos_err = err[:, :3].norm(dim=-1)
             rot_err = err[:, 3:].norm(dim=-1)
             if bool(((pos_err < self.pos_tolerance) & (rot_err < self.rot_tolerance)).all()):
-                break
+                break  # the errors of th are measured: no second forward pass (the same pose, bit for bit)
             jjt = jac @ jac.transpose(-1, -2) + self.damping * eye  # (B, 6, 6)
             dq = (jac.transpose(-1, -2) @ torch.linalg.solve(jjt, err.unsqueeze(-1))).squeeze(-1)
             th = torch.clamp(th + dq, self.lower, self.upper)
-        pos, rot = self.forward(th)
-        pos_err = (p - pos).norm(dim=-1)
-        rot_err = rotation_error(r_target, rot).norm(dim=-1)
+        else:
+            pos, rot = self.forward(th)
+            pos_err = (p - pos).norm(dim=-1)
+            rot_err = rotation_error(r_target, rot).norm(dim=-1)
         converged = (pos_err < 10 * self.pos_tolerance) & (rot_err < 10 * self.rot_tolerance)
         return IKResult(qpos=th, pos_error=pos_err, rot_error=rot_err, converged=converged)

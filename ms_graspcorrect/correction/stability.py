@@ -262,11 +262,17 @@ def assess(model: ObjectModel, poses: np.ndarray, half_span: float,
     hi_b = np.full((len(poses), c.bins), -inf)
     lo_i = np.zeros((len(poses), c.bins), int)
     hi_i = np.zeros((len(poses), c.bins), int)
-    for j in range(c.bins):
-        inb = edge_slab & (qx >= edges[j]) & (qx <= edges[j + 1])
-        lo_v, hi_v = np.where(inb, qy, inf), np.where(inb, qy, -inf)
-        lo_i[:, j], hi_i[:, j] = lo_v.argmin(1), hi_v.argmax(1)
-        lo_b[:, j], hi_b[:, j] = lo_v.min(1), hi_v.max(1)
+    # Over the outline's points only (the others never count here): the same extremes, and the
+    # first index of each, as over all points, in half the work.
+    e_at = np.flatnonzero(model.edge)
+    e_slab, e_x, e_y = edge_slab[:, e_at], qx[:, e_at], qy[:, e_at]
+    for j in range(c.bins if len(e_at) else 0):
+        inb = e_slab & (e_x >= edges[j]) & (e_x <= edges[j + 1])
+        lo_v, hi_v = np.where(inb, e_y, inf), np.where(inb, e_y, -inf)
+        lo_k, hi_k = lo_v.argmin(1), hi_v.argmax(1)
+        lo_i[:, j], hi_i[:, j] = e_at[lo_k], e_at[hi_k]
+        lo_b[:, j] = np.take_along_axis(lo_v, lo_k[:, None], 1)[:, 0]
+        hi_b[:, j] = np.take_along_axis(hi_v, hi_k[:, None], 1)[:, 0]
     occupied = np.isfinite(lo_b)
     lo_b, hi_b = np.where(occupied, lo_b, 0.0), np.where(occupied, hi_b, 0.0)
     # The bins the pad touches: their extreme lies within what a face turned by patch_reach_deg
@@ -293,18 +299,22 @@ def assess(model: ObjectModel, poses: np.ndarray, half_span: float,
     # bin holding a hidden edge, where a finger or the image's border cuts the outline, cannot).
     unknown = np.zeros((len(poses), c.bins), bool)
     if model.hidden_edge is not None and model.hidden_edge.any():
-        hid = (np.abs(qx) <= c.pad_half_width) & (np.abs(qy) <= half_span) & model.hidden_edge[None]
+        h_at = np.flatnonzero(model.hidden_edge)
+        h_x, h_y = qx[:, h_at], qy[:, h_at]
+        hid = (np.abs(h_x) <= c.pad_half_width) & (np.abs(h_y) <= half_span)
         for j in range(c.bins):
-            unknown[:, j] = (hid & (qx >= edges[j]) & (qx <= edges[j + 1])).any(1)
+            unknown[:, j] = (hid & (h_x >= edges[j]) & (h_x <= edges[j + 1])).any(1)
     # On a cut-off view a finger can also hide one side's outline inside the image: there the
     # object's top (its interior points) reaches past the bin's first outline point on that side
     # by more than a face could, so that side cannot tell about the bin either.
     unknown_lo, unknown_hi = unknown.copy(), unknown.copy()
     if not model.complete:
-        inner = slab & ~model.edge[None] & (qz <= c.pad_half_length)
+        i_at = np.flatnonzero(~model.edge)
+        i_x, i_y = qx[:, i_at], qy[:, i_at]
+        inner = slab[:, i_at] & (qz[:, i_at] <= c.pad_half_length)
         for j in range(c.bins):
-            inb = inner & (qx >= edges[j]) & (qx <= edges[j + 1])
-            in_lo, in_hi = np.where(inb, qy, inf).min(1), np.where(inb, qy, -inf).max(1)
+            inb = inner & (i_x >= edges[j]) & (i_x <= edges[j + 1])
+            in_lo, in_hi = np.where(inb, i_y, inf).min(1), np.where(inb, i_y, -inf).max(1)
             unknown_lo[:, j] |= inb.any(1) & (in_lo < np.where(occupied[:, j], lo_b[:, j], inf) - reach)
             unknown_hi[:, j] |= inb.any(1) & (in_hi > np.where(occupied[:, j], hi_b[:, j], -inf) + reach)
     shares = []
@@ -343,8 +353,8 @@ def assess(model: ObjectModel, poses: np.ndarray, half_span: float,
     checks = [n >= c.min_points, ~landed, width <= 2 * half_span - c.width_margin, face_deg <= cone,
               patch >= c.min_patch, (overlap >= c.min_overlap) & tips_clear,
               (lever <= c.max_lever) | (not model.complete)]  # a cut-off view's centroid is not the object's
-    stable = np.logical_and.reduce(checks)
-    reason = []
-    for k in range(len(poses)):
-        reason.append(next((REASONS[i] for i, ok in enumerate(checks) if not ok[k]), ""))
+    passed = np.stack(np.broadcast_arrays(*checks))  # (criteria, K)
+    stable = passed.all(0)
+    first = np.where(stable, len(checks), (~passed).argmax(0))  # the first criterion each pose fails
+    reason = np.array([*REASONS[:len(checks)], ""], dtype=object)[first].tolist()
     return Assessment(stable, reason, width, face_deg, patch, overlap, lever, n)

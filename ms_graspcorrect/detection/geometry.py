@@ -9,6 +9,7 @@ the surface normals of the object's back-projected points for the antipodal scor
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
@@ -47,8 +48,7 @@ class ObjectView:
         uv = np.atleast_2d(uv).astype(np.float64)
         if depth is None:
             depth = self.depth_at(uv)
-        k_inv = np.linalg.inv(self.intrinsic)
-        rays = np.c_[uv + 0.5, np.ones(len(uv))] @ k_inv.T
+        rays = np.c_[uv + 0.5, np.ones(len(uv))] @ self.k_inv.T
         cam = rays * np.asarray(depth)[:, None]
         r, t = self.extrinsic[:, :3], self.extrinsic[:, 3]
         return (cam - t) @ r  # R^T (x - t), row-wise
@@ -57,12 +57,26 @@ class ObjectView:
         """Depth of the object's top surface near each pixel: a low percentile of the mask's depths
         in a small window (edge pixels mix in the background; inner side faces lie deeper)."""
         h, w = self.depth.shape
-        out = np.empty(len(uv))
-        for i, (x, y) in enumerate(np.round(uv).astype(int)):
-            x0, x1, y0, y1 = max(x - radius, 0), min(x + radius + 1, w), max(y - radius, 0), min(y + radius + 1, h)
-            window = self.depth[y0:y1, x0:x1][self.mask[y0:y1, x0:x1]]
-            out[i] = np.percentile(window, 10) if window.size else np.median(self.depth[self.mask])
+        xy = np.round(np.atleast_2d(uv)).astype(int)
+        # Every window at once: the frame padded so that a window past the border holds no mask pixel.
+        pad, size = 2 * radius + 1, 2 * radius + 1
+        x = np.clip(xy[:, 0], -radius - 1, w + radius) + pad - radius
+        y = np.clip(xy[:, 1], -radius - 1, h + radius) + pad - radius
+        rows, cols = (y[:, None] + np.arange(size))[:, :, None], (x[:, None] + np.arange(size))[:, None, :]
+        depth = np.pad(self.depth, pad)[rows, cols].reshape(len(xy), -1)
+        inside = np.pad(self.mask, pad)[rows, cols].reshape(len(xy), -1)
+        count = inside.sum(1)
+        ordered = np.sort(np.where(inside, depth, np.inf), axis=1)  # each window's mask depths first
+        out = np.empty(len(xy))
+        for n in np.unique(count):  # windows of as many mask pixels: the same percentile per row
+            rows_n = count == n
+            out[rows_n] = np.percentile(ordered[rows_n, :n], 10, axis=1) if n else np.median(self.depth[self.mask])
         return out
+
+    @functools.cached_property
+    def k_inv(self) -> np.ndarray:
+        """The inverse of the intrinsic (computed once per view)."""
+        return np.linalg.inv(self.intrinsic)
 
 
 @dataclass
@@ -124,17 +138,19 @@ def march_across(mask: np.ndarray, start: np.ndarray, direction: np.ndarray, max
     h, w = mask.shape
     p = np.asarray(start, dtype=np.float64)
     d = np.asarray(direction, dtype=np.float64) / (np.linalg.norm(direction) + 1e-9)
-    last, entered = p.copy(), False
-    for step in range(1, max_steps):
-        q = p + step * 0.5 * d
-        x, y = int(round(q[0])), int(round(q[1]))
-        if not (0 <= x < w and 0 <= y < h):
-            break
-        if mask[y, x]:
-            last, entered = q, True
-        elif entered:
-            break
-    return last
+    # Every half-pixel step at once; the walk ends at the image's border or where it leaves the
+    # mask after having entered it, and the last mask point before that is the exit.
+    q = p + (np.arange(1, max_steps) * 0.5)[:, None] * d
+    xy = np.rint(q).astype(int)
+    out = ~((xy[:, 0] >= 0) & (xy[:, 0] < w) & (xy[:, 1] >= 0) & (xy[:, 1] < h))
+    end = int(np.argmax(out)) if out.any() else len(q)
+    hit = mask[xy[:end, 1], xy[:end, 0]]
+    if not hit.any():
+        return p.copy()
+    first = int(np.argmax(hit))
+    left = ~hit[first:]
+    stop = first + int(np.argmax(left)) if left.any() else end
+    return q[stop - 1]
 
 
 @dataclass
