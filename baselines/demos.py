@@ -35,13 +35,27 @@ DEMO_SEED = 100000
 TRAJECTORY = "trajectory"
 
 
-def _settings(task: str, noise: float, chunk: int) -> dict:
+#: who demonstrates: this package's scripted expert (the package's tasks), or the noise-free
+#: motion-planning solution of a stock task (:mod:`.solution_policies`, written after ManiSkill's)
+EXPERTS = ("scripted", "solution")
+
+
+def _settings(task: str, noise: float, chunk: int, expert: str = "scripted") -> dict:
     # format 2: each episode's entry holds the expert's segment_ends / segment_steps / grasps
+    who = "ScriptedExpert(aware=True, noise_seed=1)" if expert == "scripted" else "solution_policies.clean"
     return dict(format=2, task=task, noise=float(noise), chunk=int(chunk), first_seed=DEMO_SEED, control_mode="pd_joint_pos",
-                obs_mode="state", expert="ScriptedExpert(aware=True, noise_seed=1)")
+                obs_mode="state", expert=who)
 
 
-def _record_chunk(task: str, noise: float, first: int, count: int, folder: Path) -> int:
+def _solution_episode(recorder, policy, seed: int) -> bool:
+    """One episode of a solution policy through ``recorder``; whether it succeeded without a failed plan."""
+    from .solution_policies import run_episode
+
+    result = run_episode(recorder, policy, seed)
+    return result["success"] and result["failed"] is None
+
+
+def _record_chunk(task: str, noise: float, first: int, count: int, folder: Path, expert: str = "scripted") -> int:
     """Episodes of seeds ``DEMO_SEED + first ...`` into ``folder/chunk_<first>.h5/.json``; returns
     how many were kept. Its own env: closing the recorder closes the env it wraps."""
     from mani_skill.utils.wrappers.record import RecordEpisode
@@ -50,8 +64,14 @@ def _record_chunk(task: str, noise: float, first: int, count: int, folder: Path)
     from ms_graspcorrect.envs import episode_steps, make_env
 
     env = make_env(task, max_episode_steps=episode_steps(task))
-    expert = ScriptedExpert(env, noise=GraspNoise.scaled(noise) if noise > 0 else None, noise_seed=1, aware=True)
-    source_desc = f"ms-graspcorrect scripted expert, grasp noise scale {noise:g} (aware)"
+    if expert == "solution":
+        from .solution_policies import clean
+
+        policy = clean(env)
+        source_desc = "ms-graspcorrect motion-planning solution policy, no grasp noise"
+    else:
+        policy = ScriptedExpert(env, noise=GraspNoise.scaled(noise) if noise > 0 else None, noise_seed=1, aware=True)
+        source_desc = f"ms-graspcorrect scripted expert, grasp noise scale {noise:g} (aware)"
 
     name = f"chunk_{first:06d}"
     part = f"{name}.part"
@@ -61,13 +81,18 @@ def _record_chunk(task: str, noise: float, first: int, count: int, folder: Path)
                              source_type="motionplanning", source_desc=source_desc)
     kept = 0
     for seed in range(DEMO_SEED + first, DEMO_SEED + first + count):
-        result = expert.run_episode(seed, env=recorder)
+        if expert == "solution":
+            ok = _solution_episode(recorder, policy, seed)
+            recorder.flush_trajectory(save=ok)
+            kept += ok
+            continue
+        result = policy.run_episode(seed, env=recorder)
         ok = bool(result.success[0]) and not result.ik_failed.any()
         recorder.flush_trajectory(save=ok)
         if ok:  # the plan's segments, for a keyframe policy (ManiSkill keeps extra episode keys)
             recorder._json_data["episodes"][-1].update(
-                segment_ends=expert.episode_segment_ends, grasps=expert.num_grasps,
-                segment_steps=[-1 if n is None else int(n) for _, n, _ in expert.segments])
+                segment_ends=policy.episode_segment_ends, grasps=policy.num_grasps,
+                segment_steps=[-1 if n is None else int(n) for _, n, _ in policy.segments])
         kept += ok
     recorder.close()
     # The .json last: a chunk whose .json is in place is whole.
@@ -76,26 +101,32 @@ def _record_chunk(task: str, noise: float, first: int, count: int, folder: Path)
     return kept
 
 
-def record_demos(task: str, n: int, out: Path, noise: float = 0.0, chunk: int = 10, progress: bool = True) -> Path:
+def record_demos(task: str, n: int, out: Path, noise: float = 0.0, chunk: int = 10, progress: bool = True,
+                 expert: str = "scripted") -> Path:
     """``n`` expert episodes of ``task`` (seeds ``DEMO_SEED`` on), the successful ones recorded;
     returns the merged ``<out>/<task>/trajectory.h5``. ``noise`` > 0 varies the grasps
-    (:meth:`GraspNoise.scaled`, e.g. 0.4: up to 10 mm and 8 deg)."""
+    (:meth:`GraspNoise.scaled`, e.g. 0.4: up to 10 mm and 8 deg). ``expert="solution"`` records
+    a stock task's noise-free solution policy instead (ManiSkill's motion-planning demos' kind)."""
     from mani_skill.trajectory.merge_trajectory import merge_trajectories
     from mani_skill.utils.logging_utils import logger
 
     if n < 1 or chunk < 1:
         raise ValueError(f"need at least one demonstration and a chunk of at least one (got {n}, {chunk})")
+    if expert not in EXPERTS:
+        raise ValueError(f"expert {expert!r} is not one of {', '.join(EXPERTS)}")
+    if expert == "solution" and noise:
+        raise ValueError("the solution policy's demonstrations are noise-free: leave --demo-noise at 0")
     from ms_graspcorrect.run_identity import write_or_check
 
     folder = Path(out) / task
-    write_or_check(folder, _settings(task, noise, chunk), name="demos.json")  # other settings: RunMismatch
+    write_or_check(folder, _settings(task, noise, chunk, expert), name="demos.json")  # other settings: RunMismatch
     chunks = folder / "chunks"
     chunks.mkdir(exist_ok=True)
     starts = list(range(0, n, chunk))
     todo = [s for s in starts if not (chunks / f"chunk_{s:06d}.json").is_file()]
     bar = tqdm(total=n, initial=n - sum(min(chunk, n - s) for s in todo), desc=f"demos {task}", disable=not progress)
     for s in todo:
-        kept = _record_chunk(task, noise, s, min(chunk, n - s), chunks)
+        kept = _record_chunk(task, noise, s, min(chunk, n - s), chunks, expert)
         bar.update(min(chunk, n - s))
         bar.set_postfix(last_chunk_kept=kept)
     bar.close()
@@ -164,9 +195,11 @@ def main(argv=None) -> None:
     ap = demo_arguments(__doc__, 200)
     ap.add_argument("--chunk", type=int, default=10, help="episodes per resumable chunk")
     ap.add_argument("--out", type=Path, default=Path("demos"))
+    ap.add_argument("--expert", choices=EXPERTS, default="scripted",
+                    help="scripted: this package's expert; solution: a stock task's noise-free motion-planning solution")
     args = ap.parse_args(argv)
     for task in args.task:
-        path = record_demos(task, args.demos, args.out, args.demo_noise, args.chunk)
+        path = record_demos(task, args.demos, args.out, args.demo_noise, args.chunk, expert=args.expert)
         episodes = json.loads(path.with_suffix(".json").read_text())["episodes"]
         print(f"{task}: {len(episodes)} demonstrations of {args.demos} episodes -> {path}")
 

@@ -30,12 +30,16 @@ from __future__ import annotations
 import argparse
 import collections
 import json
+import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 from tqdm import tqdm
+
+from ms_graspcorrect.interrupts import TrainingInterrupted, stop_signals
+from ms_graspcorrect.jsonl import append_row, open_append
 
 from .bc_policy import load_checkpoint, save_checkpoint
 from .demos import load_demos
@@ -60,6 +64,7 @@ class DPConfig:
     ema_power: float = 0.75
     holdout: float = 0.1
     seed: int = 0
+    num_demos: int = 0  # train on the file's first N trajectories (0: all), as ManiSkill's --num-demos
     # Off by default, so a checkpoint written before they existed loads as it was trained.
     # pd_joint_pos only: learn the chunk's arm joint targets relative to the joint positions
     # observed now (the first 7 state features)
@@ -235,14 +240,41 @@ def action_error(policy: DiffusionPolicy, obs: list[np.ndarray], actions: list[n
     return float((((pred - a[:, start:start + cfg.act_horizon]) / scale) ** 2).mean())
 
 
+#: a checkpoint is also written once this long has passed since the last (s)
+SAVE_SECONDS = 300.0
+
+
+def _step(net, opt, sched, ema, ddpm, win: Windows, stats: dict, arm: int, cfg: DPConfig, g: torch.Generator):
+    """One optimiser step on a batch of windows drawn with ``g``; returns the loss."""
+    o, a = win[torch.randint(len(win), (cfg.batch,), generator=g)]
+    if arm:
+        a = relative(o, a, arm)
+    lo, span = stats["act_min"], stats["act_max"] - stats["act_min"]
+    o, a = (o - stats["obs_mean"]) / stats["obs_std"], (a - lo) / span * 2 - 1
+    noise = torch.randn(a.shape, generator=g)
+    t = torch.randint(0, cfg.diffusion_steps, (cfg.batch,), generator=g)
+    loss = torch.nn.functional.mse_loss(net(ddpm.add_noise(a, noise, t), t, o.flatten(1)), noise)
+    opt.zero_grad()
+    loss.backward()
+    opt.step()
+    sched.step()
+    ema.step(net.parameters())
+    return loss
+
+
 def train(demos: str | Path, out: str | Path, cfg: DPConfig = DPConfig(), resume: bool = False, save_every: int = 1000,
-          until: int | None = None, progress: bool = True) -> dict | None:
+          until: int | None = None, progress: bool = True, curve_every: int = 0) -> dict | None:
     """Fit on all but a held-out ``cfg.holdout`` of the trajectories; write ``dp.pt`` (every
-    ``save_every`` steps, resumable exactly) and ``dp_eval.json``. Returns the evaluation.
+    ``save_every`` steps, every :data:`SAVE_SECONDS` and on SIGINT / SIGTERM; resumable exactly)
+    and ``dp_eval.json``. Returns the evaluation.
 
     ``until``: stop after that many steps, as an interruption would (no evaluation; returns
     ``None``); ``resume=True`` later goes on to ``cfg.steps`` exactly as one run would. Changing
-    ``cfg.steps`` on a resume is allowed, but stretches the cosine LR schedule."""
+    ``cfg.steps`` on a resume is allowed, but stretches the cosine LR schedule. ``curve_every`` k
+    > 0: every k steps, the EMA weights' held-out action error is appended to ``dp_curve.jsonl``
+    and the EMA weights alone are kept as ``ema_<step>.pt`` (to measure success along the way).
+    A signal stops the loop after its step, with the checkpoint written, and raises
+    :class:`~ms_graspcorrect.interrupts.TrainingInterrupted`."""
     from diffusers.optimization import get_scheduler
     from diffusers.training_utils import EMAModel
 
@@ -251,6 +283,10 @@ def train(demos: str | Path, out: str | Path, cfg: DPConfig = DPConfig(), resume
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     data = load_demos(demos)
+    if cfg.num_demos:
+        if cfg.num_demos > len(data["obs"]):
+            raise ValueError(f"{demos} holds {len(data['obs'])} trajectories; num_demos={cfg.num_demos} asks for more")
+        data = {**data, "obs": data["obs"][:cfg.num_demos], "actions": data["actions"][:cfg.num_demos]}
     n = len(data["obs"])
     order = np.random.default_rng(cfg.seed).permutation(n)
     n_test = int(round(cfg.holdout * n)) if n >= 4 else 0
@@ -264,7 +300,6 @@ def train(demos: str | Path, out: str | Path, cfg: DPConfig = DPConfig(), resume
     obs_dim, act_dim = data["obs"][0].shape[1], data["actions"][0].shape[1]
     win = Windows(raw["obs"], raw["actions"], cfg)
     stats = _stats(win, arm, cfg.binary_gripper)
-    lo, span = stats["act_min"], stats["act_max"] - stats["act_min"]
     torch.manual_seed(cfg.seed)
     net = ConditionalUnet1D(act_dim, cfg.obs_horizon * obs_dim, cfg.down_dims)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -297,26 +332,41 @@ def train(demos: str | Path, out: str | Path, cfg: DPConfig = DPConfig(), resume
                              env_id=data["env_id"], control_mode=data["control_mode"], arm_dims=arm, demos=str(demos),
                              fit=fit, held_out=test), ck_path)
 
+    def curve(step: int) -> None:
+        shadow = ConditionalUnet1D(act_dim, cfg.obs_horizon * obs_dim, cfg.down_dims)
+        ema.copy_to(shadow.parameters())
+        ck = dict(config=asdict(cfg), stats=stats, obs_dim=obs_dim, act_dim=act_dim, env_id=data["env_id"],
+                  control_mode=data["control_mode"], arm_dims=arm, step=step, ema=shadow.state_dict())
+        save_checkpoint(ck, out / f"ema_{step:06d}.pt")
+        policy = DiffusionPolicy(shadow, ck)
+        row = dict(step=step, windows_seen=step * cfg.batch, loss=round(loss.item(), 5),
+                   fit_action_mse=round(action_error(policy, raw["obs"][:10], raw["actions"][:10]), 5))
+        if test:
+            row["held_out_action_mse"] = round(action_error(policy, [trajs[i][0] for i in test],
+                                                            [trajs[i][1] for i in test]), 5)
+        with open_append(out / "dp_curve.jsonl") as f:
+            append_row(f, row)
+        net.train()
+
     net.train()
     last = cfg.steps if until is None else min(until, cfg.steps)
     bar = tqdm(range(step, last), initial=step, total=cfg.steps, desc=f"DP {data['env_id']}", disable=not progress)
-    for step in bar:
-        o, a = win[torch.randint(len(win), (cfg.batch,), generator=g)]
-        if arm:
-            a = relative(o, a, arm)
-        o, a = (o - stats["obs_mean"]) / stats["obs_std"], (a - lo) / span * 2 - 1
-        noise = torch.randn(a.shape, generator=g)
-        t = torch.randint(0, cfg.diffusion_steps, (cfg.batch,), generator=g)
-        loss = torch.nn.functional.mse_loss(net(ddpm.add_noise(a, noise, t), t, o.flatten(1)), noise)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        sched.step()
-        ema.step(net.parameters())
-        if (step + 1) % 50 == 0:
-            bar.set_postfix(loss=f"{loss.item():.4f}")
-        if (step + 1) % save_every == 0 or step + 1 == last:
-            save(step + 1)
+    saved_at = time.perf_counter()
+    with stop_signals() as signalled:
+        for step in bar:
+            loss = _step(net, opt, sched, ema, ddpm, win, stats, arm, cfg, g)
+            if (step + 1) % 50 == 0:
+                bar.set_postfix(loss=f"{loss.item():.4f}", windows=f"{(step + 1) * cfg.batch:.2e}")
+            if curve_every and (step + 1) % curve_every == 0:
+                curve(step + 1)
+            if ((step + 1) % save_every == 0 or step + 1 == last or signalled
+                    or time.perf_counter() - saved_at >= SAVE_SECONDS):
+                save(step + 1)
+                saved_at = time.perf_counter()
+            if signalled:
+                bar.close()
+                raise TrainingInterrupted(step + 1, ck_path, signalled[0])
+    bar.close()
     if not ck_path.is_file():  # no step to take (steps reached): still a loadable checkpoint
         save(step)
     if last < cfg.steps:
@@ -338,6 +388,10 @@ def main(argv=None) -> None:
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--steps", type=int, default=DPConfig.steps)
     ap.add_argument("--batch", type=int, default=DPConfig.batch)
+    ap.add_argument("--lr", type=float, default=DPConfig.lr, help="ManiSkill's baseline: 1e-4 at batch 256")
+    ap.add_argument("--num-demos", type=int, default=0, help="train on the file's first N trajectories (0: all)")
+    ap.add_argument("--curve-every", type=int, default=0,
+                    help="every N steps: held-out action error to dp_curve.jsonl and the EMA weights to ema_<step>.pt")
     ap.add_argument("--resume", action="store_true", help="go on with <out>/dp.pt")
     ap.add_argument("--save-every", type=int, default=1000)
     ap.add_argument("--action-repeat", type=int, default=DPConfig.action_repeat,
@@ -349,10 +403,13 @@ def main(argv=None) -> None:
                     help="snap the gripper command to the demonstrations' two levels at act time")
     ap.add_argument("--until", type=int, default=None, help="stop at this step (go on later with --resume)")
     args = ap.parse_args(argv)
-    report = train(args.demos, args.out, replace(
-        DPConfig(), steps=args.steps, batch=args.batch, action_repeat=args.action_repeat,
-        act_horizon=args.act_horizon, relative_arm=args.relative_arm, binary_gripper=args.binary_gripper), args.resume,
-                   args.save_every, args.until)
+    cfg = replace(DPConfig(), steps=args.steps, batch=args.batch, lr=args.lr, num_demos=args.num_demos,
+                  action_repeat=args.action_repeat, act_horizon=args.act_horizon, relative_arm=args.relative_arm,
+                  binary_gripper=args.binary_gripper)
+    try:
+        report = train(args.demos, args.out, cfg, args.resume, args.save_every, args.until, curve_every=args.curve_every)
+    except TrainingInterrupted as stop:
+        raise SystemExit(f"{stop}; --resume goes on") from None
     print(json.dumps(report, indent=1) if report else f"stopped at step {args.until}; --resume goes on")
 
 

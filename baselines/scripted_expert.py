@@ -25,9 +25,9 @@ from mani_skill.utils.structs.pose import Pose
 
 from ms_graspcorrect.kinematics import PandaIK
 from ms_graspcorrect.motion import plan_joint_path
+from ms_graspcorrect.tasks.stock import grasp_spec
 
 from .grasp_noise import GraspNoise
-from .stock_tasks import grasp_spec
 
 OPEN, CLOSED = 1.0, -1.0
 

@@ -19,8 +19,8 @@ import time
 import torch
 
 from ms_graspcorrect.training.augment import augment
-from ms_graspcorrect.training.config import DiffusionConfig, cpu_preset, paper_preset, replace
-from ms_graspcorrect.training.model import GCBCModel
+from ms_graspcorrect.gcbc.config import DiffusionConfig, cpu_preset, paper_preset, replace
+from ms_graspcorrect.gcbc.model import GCBCModel
 
 
 def _policy(cfg):
@@ -58,7 +58,7 @@ def infer_ms(cfg, k: int, reps: int, device: str) -> float:
     """Median ms of one correction through the hook's API (``GCBCPolicy.correct``)."""
     import numpy as np
 
-    from ms_graspcorrect.training.policy import GCBCPolicy
+    from ms_graspcorrect.gcbc.policy import GCBCPolicy
 
     policy = GCBCPolicy(_policy(cfg), device=device, num_samples=k)
     rng = np.random.default_rng(0)

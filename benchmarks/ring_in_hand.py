@@ -9,7 +9,7 @@ Prints a row per episode: the hook's outcome, the ring's centre in the hand minu
 has it (mm, along the wall (TCP x), across it (TCP y, the closing axis), depth (TCP z)), its yaw
 error (deg, modulo its 90 deg symmetry) three steps after the correction's jaws closed (twelve
 after a kept grasp's close), and the success; then how many re-grasps hold the ring within 2.5 mm
-in the hand's plane and how many episodes succeed. docs/results.md ("Eighth round") quotes it.
+in the hand's plane and how many episodes succeed. docs/results.md (InsertPeg-v2) and docs/history/results_rounds_1-8.md ("Eighth round") quote it.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from ms_graspcorrect.baselines.policies import load_policy
-from ms_graspcorrect.baselines.stock_tasks import grasp_spec
+from ms_graspcorrect.tasks.stock import grasp_spec
 from ms_graspcorrect.envs import episode_steps, make_env
 from ms_graspcorrect.evaluation.correction import hook_for
 

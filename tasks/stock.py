@@ -1,4 +1,4 @@
-"""Grasp specifications for stock ManiSkill tasks, so the same expert and hook serve them.
+"""Stock ManiSkill tasks' facts: grasp specifications, so the same expert and hook serve them.
 
 A *grasp spec* is what the expert needs of a task: the target's pose, a stable reference grasp and
 the object's placement waypoints. This package's tasks are their own spec; stock tasks get an
@@ -14,7 +14,7 @@ import torch
 
 from mani_skill.utils.structs.pose import Pose
 
-from ms_graspcorrect.tasks.base import GraspTaskEnv, nearest_symmetric_yaw, quat_yaw, top_down_grasp, wrap_angle, yaw_quat
+from .base import GraspTaskEnv, nearest_symmetric_yaw, quat_yaw, top_down_grasp, wrap_angle, yaw_quat
 
 
 class GraspSpec(Protocol):

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
+import torch
 
 from ms_graspcorrect.envs import STOCK_TASK_IDS, make_env, prepare_runtime
 from ms_graspcorrect.tasks import TASK_IDS
@@ -10,6 +13,12 @@ from ms_graspcorrect.tasks import TASK_IDS
 ALL_TASKS = TASK_IDS + STOCK_TASK_IDS
 
 prepare_runtime()
+
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # One thread a worker (and for the processes tests start): two workers with two torch threads
+    # each on two cores made the Diffusion Policy's training fixture 6x slower (337 s against 51).
+    os.environ["OMP_NUM_THREADS"] = "1"
+    torch.set_num_threads(1)
 
 
 @pytest.fixture(scope="session")

@@ -8,9 +8,7 @@ import shutil
 import warnings
 from pathlib import Path
 
-import numpy as np
 import pytest
-import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 ROWS = ROOT / "docs" / "results" / "table1_v2_round7"

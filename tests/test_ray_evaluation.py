@@ -91,6 +91,7 @@ def test_a_worker_killed_mid_run_loses_no_row_and_duplicates_none(local_ray, tmp
     assert set(keys) == {(t, c, 0, i) for t in TASKS for c in CONDITIONS for i in range(3)}
 
 
+@pytest.mark.slow  # the fast set keeps the evaluation's equality and the killed worker
 def test_expert_episodes_on_ray_match_the_serial_rows(local_ray, tmp_path):
     jobs = expert_eval.jobs(TASKS, [0.0, 1.0], range(2))
     serial = expert_eval.run(jobs, tmp_path / "serial", progress=False, fresh_scene=True)
@@ -101,6 +102,7 @@ def test_expert_episodes_on_ray_match_the_serial_rows(local_ray, tmp_path):
     assert {key(r): [r[k] for k in same] for r in on_ray} == {key(r): [r[k] for k in same] for r in serial}
 
 
+@pytest.mark.slow
 def test_pairs_on_ray_are_the_serial_pairs_written_once(local_ray, tmp_path):
     task, seeds = "InsertPeg-v1", range(3)
     serial = pairs.generate(task, tmp_path / "serial", seeds, chunk_size=1, progress=False)

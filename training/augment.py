@@ -14,7 +14,7 @@ import math
 import torch
 import torch.nn.functional as F
 
-from .config import AugmentConfig
+from ms_graspcorrect.gcbc.config import AugmentConfig
 
 # RGB <-> YIQ; hue is a rotation of the IQ (chroma) plane.
 _YIQ = torch.tensor([[0.299, 0.587, 0.114], [0.596, -0.274, -0.322], [0.211, -0.523, 0.312]])

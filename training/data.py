@@ -18,19 +18,12 @@ from pathlib import Path
 import h5py
 import numpy as np
 import torch
-import torch.nn.functional as F
+
+from ms_graspcorrect.gcbc.policy import resize_images as _images
 
 from .pairs import PairFileError, find_chunks, read_chunk
 
 GOALS = ("real", "composed")
-
-
-def _images(rgb: np.ndarray, size: int) -> torch.Tensor:
-    """(N, H, W, 3) uint8 -> (N, 3, size, size) uint8 (area resize)."""
-    x = torch.from_numpy(np.ascontiguousarray(rgb)).permute(0, 3, 1, 2)
-    if x.shape[-1] != size or x.shape[-2] != size:
-        x = F.interpolate(x.float(), size=(size, size), mode="area").round().clamp(0, 255).to(torch.uint8)
-    return x.contiguous()
 
 
 def _read_goal_files(goal_files: Iterable[Path]) -> dict[tuple[str, int], np.ndarray]:

@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from . import geometry
+from ms_graspcorrect.gcbc import geometry
 from .data import PairDataset
-from .model import GCBCModel
+from ms_graspcorrect.gcbc.model import GCBCModel
 
 THRESHOLD = 1.52  # the paper's "correct grasp" bound on the squared distance
 

@@ -137,7 +137,7 @@ class GenerationStats:
 
 def generate_pair(env, noisy_expert, clean_expert, seed: int) -> Pair | dict:
     """The pair of ``seed``, or ``{"seed", "reason"}`` when an expert's IK failed."""
-    from ms_graspcorrect.baselines.stock_tasks import target_segmentation_id
+    from ms_graspcorrect.tasks.stock import target_segmentation_id
     from ms_graspcorrect.grasp_moment import close_and_read_pads, run_to_grasp
 
     noisy = run_to_grasp(env, noisy_expert, seed, pre_frame=True)

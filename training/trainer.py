@@ -21,10 +21,8 @@ import hashlib
 import json
 import os
 import random
-import signal
 import time
 import warnings
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,55 +31,23 @@ import torch
 import torch.distributed as dist
 from torch.utils.data import DistributedSampler
 
-from ms_graspcorrect.jsonl import append_row, open_append, read_results
+from ms_graspcorrect.interrupts import TrainingInterrupted, stop_signals  # noqa: F401 (re-exported)
+from ms_graspcorrect.jsonl import append_row, open_append
 from ms_graspcorrect.run_identity import RunMismatch, describe, write_or_check
 
-from .augment import augment
-from .config import TrainConfig, from_dict, to_dict
-from .data import PairDataset
-from .model import GCBCModel
+from ms_graspcorrect.gcbc.checkpoint import (  # noqa: F401 (re-exported: the trainer's names before the move)
+    CHECKPOINT_FORMAT, CHECKPOINT_VERSION, load_policy, policy_from_state, read_checkpoint)
+from ms_graspcorrect.gcbc.config import TrainConfig, from_dict, to_dict
+from ms_graspcorrect.gcbc.model import GCBCModel
 
-CHECKPOINT_FORMAT = "ms-graspcorrect-gcbc"
-CHECKPOINT_VERSION = 1
+from .augment import augment
+from .data import PairDataset
+
 #: The files of a run folder that ``overwrite`` deletes (eval.* are the CLI's held-out evaluation).
 RUN_FILES = ("checkpoint.pt", "train_log.jsonl", "config.json", "run.json", "eval.json", "eval.md")
 #: A checkpoint is also written once this long has passed since the last (s): an interruption
 #: that kills the process outright loses at most this much training.
 CHECKPOINT_SECONDS = 25.0
-
-
-@contextmanager
-def stop_signals():
-    """While training: SIGINT (Ctrl-C) and SIGTERM ask the loop to stop at the end of its step
-    (it then writes a checkpoint) instead of killing it; a second one kills as usual. Yields a
-    one-item list that holds the signal's name once one came. In the main thread only (elsewhere
-    signals cannot be caught, and nothing is installed)."""
-    import threading
-
-    got: list[str] = []
-    if threading.current_thread() is not threading.main_thread():
-        yield got
-        return
-
-    def ask(signum, frame):
-        if got:  # the second: as without the handler
-            raise KeyboardInterrupt
-        got.append(signal.Signals(signum).name)
-
-    old = {sig: signal.signal(sig, ask) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield got
-    finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
-
-
-class TrainingInterrupted(KeyboardInterrupt):
-    """Training stopped by a signal, its checkpoint written: ``step`` and ``checkpoint`` say where."""
-
-    def __init__(self, step: int, checkpoint: Path, signal_name: str):
-        super().__init__(f"{signal_name} at step {step}: checkpoint written to {checkpoint}")
-        self.step, self.checkpoint, self.signal_name = step, checkpoint, signal_name
 
 
 class RunExists(FileExistsError):
@@ -114,31 +80,6 @@ def save_checkpoint(path: Path, policy: GCBCModel, optimizer=None, scheduler=Non
     tmp = path.with_name(f".{path.name}.tmp")
     torch.save(state, tmp)
     os.replace(tmp, path)
-
-
-def read_checkpoint(path: Path) -> dict:
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"{path}: checkpoint not found")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as e:  # noqa: BLE001 - torch raises many types for a damaged file
-        raise ValueError(f"{path}: not a readable checkpoint (corrupt or truncated?): {type(e).__name__}: {e}") from None
-    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path}: not a {CHECKPOINT_FORMAT} checkpoint")
-    return state
-
-
-def load_policy(path: Path, device: str = "cpu") -> GCBCModel:
-    """The policy of a checkpoint, with its normaliser and config, in eval mode."""
-    return policy_from_state(read_checkpoint(path), device)
-
-
-def policy_from_state(state: dict, device: str = "cpu") -> GCBCModel:
-    """The policy of a checkpoint already read with :func:`read_checkpoint`."""
-    policy = GCBCModel(from_dict(state["config"]))
-    policy.load_state_dict(state["model"])
-    return policy.to(device).eval()
 
 
 # ------------------------------------------------------------------------------ distributed

@@ -12,15 +12,25 @@ more with --summarize-only on it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import typing
+from dataclasses import dataclass, field, make_dataclass
 from pathlib import Path
 
 import tyro
 
 from ms_graspcorrect.cli.errors import guarded
 from ms_graspcorrect.cli.ray_options import RayOptions
+from ms_graspcorrect.correction.config import SUBCONFIGS, CorrectionConfig
 from ms_graspcorrect.evaluation import correction as correction_eval
 from ms_graspcorrect.tasks import TASK_IDS
+
+_TREE = typing.get_type_hints(CorrectionConfig)
+#: The hook's sub-configs for every hooked condition (``CorrectionConfig``'s tree; the conditions
+#: change the rest): ``--hook.choice.margin 0.5``, ``--hook.execution.back-off 0.06``.
+HookOptions = make_dataclass(
+    "HookOptions", [(name, _TREE[name], field(default_factory=_TREE[name])) for name in SUBCONFIGS],
+    namespace=dict(config=lambda self: CorrectionConfig(**{n: getattr(self, n) for n in SUBCONFIGS}),
+                   __doc__="The hook's sub-configs (``CorrectionConfig``'s tree), for every hooked condition."))
 
 
 @dataclass
@@ -69,6 +79,7 @@ class Args(RayOptions):
     """Only rebuild the summary from <out>/*.jsonl."""
     quiet: bool = False
     """No progress bar."""
+    hook: HookOptions = field(default_factory=HookOptions)
 
 
 def run(argv: list[str] | None = None) -> str:
@@ -94,7 +105,7 @@ def run(argv: list[str] | None = None) -> str:
                                         args.control_mode, args.first_seed_set, progress=not args.quiet,
                                         blocking=args.blocking, selector=selector, fresh_scene=args.fresh_scene,
                                         ray=args.ray_options(),
-                                        grasp_prior=prior)
+                                        grasp_prior=prior, hook=args.hook.config())
     table = correction_eval.write_summary(rows, args.out, args.conditions)  # before the videos: kept if they fail
     print(table)
     if not args.summarize_only:
@@ -103,7 +114,8 @@ def run(argv: list[str] | None = None) -> str:
                 for cond in args.conditions:
                     for i in range(args.videos):
                         correction_eval.record_video(task, pol, cond, i, args.out / "videos" / f"{task}_{pol}_{cond}_seed{i}.mp4",
-                                                     args.policy_dir, checkpoint=args.checkpoint, grasp_prior=prior)
+                                                     args.policy_dir, checkpoint=args.checkpoint, grasp_prior=prior,
+                                                     base=args.hook.config())
     return table
 
 

@@ -21,7 +21,7 @@ import torch
 import tyro
 
 from ms_graspcorrect.cli.errors import guarded
-from ms_graspcorrect.training.config import PRESETS, replace
+from ms_graspcorrect.gcbc.config import PRESETS, replace
 
 
 @dataclass

@@ -1,18 +1,84 @@
-"""The hook's settings (:class:`CorrectionConfig`)."""
+"""The hook's settings: :class:`CorrectionConfig`, one tree of sub-configs."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 from ms_graspcorrect.cameras import PRE_GRASP_WINDOW
+from ms_graspcorrect.detection.detector import DetectionConfig
+from ms_graspcorrect.goal import GoalConfig
+
+from .grasp_choice import ChoiceConfig
+from .stability import StabilityConfig
+from .trigger import TriggerConfig
 
 SNAPSHOTS = ("physx", "full", "robot")
+#: The sub-configs of :class:`CorrectionConfig`'s tree.
+SUBCONFIGS = ("trigger", "choice", "stability", "detection", "goal", "execution")
 CORRECTIONS = ("gated", "minimal", "proposal")
 
 
 @dataclass(frozen=True)
+class ExecutionConfig:
+    """How far a correction may go and how the re-grasp moves.
+
+    Attributes:
+        max_shift: a corrected TCP further than this (m) from the policy's is refused.
+        max_turn_deg: a corrected TCP turned further than this about any axis is refused.
+        min_shift, min_turn_deg: a corrected TCP closer than both of these to the policy's is not
+            worth a re-grasp: the policy's grasp is kept, as ``already-stable`` (the gate's
+            special case for grasps the model would nudge by less).
+        back_off: how far (m) the open hand rises along the approach axis before re-approaching.
+        release_steps: control steps the hand holds there, open, before it moves on: where the
+            policy's fingers pressed on the object (a finger on a mug's rim tilts it 9-13 deg), the
+            object rocks back before the re-grasp.
+        look_again: once backed off, render the hand camera again and carry the corrected grasp
+            along with the object if it moved since o_t(g)-W (the policy's own approach pushes
+            some objects 7-80 mm before its jaws close), by more than ``look_again_shift`` (m) or
+            ``look_again_turn_deg``; only when both views show the whole object (or its rim).
+        max_rise: keep the policy's grasp when the object's top rose more than this (m) between
+            o_t(g)-W and o_t(g) (:func:`.second_look.object_rise`: a jaw on a rim tipped it up,
+            and letting go would drop it); ``None``: never.
+        descend_steps, settle_steps, close_steps: control steps of the final descent, of holding
+            still before closing, and of closing.
+    """
+
+    max_shift: float = 0.06
+    max_turn_deg: float = 60.0
+    min_shift: float = 0.005
+    min_turn_deg: float = 5.0
+    back_off: float = 0.05
+    release_steps: int = 5
+    look_again: bool = True
+    look_again_shift: float = 0.002
+    look_again_turn_deg: float = 3.0
+    max_rise: float | None = 0.012
+    descend_steps: int = 10
+    settle_steps: int = 3
+    close_steps: int = 8
+
+    def __post_init__(self):
+        if self.max_shift <= 0 or self.max_turn_deg <= 0:
+            raise ValueError("max_shift and max_turn_deg must be > 0")
+        if not (0 <= self.min_shift < self.max_shift and 0 <= self.min_turn_deg < self.max_turn_deg):
+            raise ValueError("need 0 <= min_shift < max_shift and 0 <= min_turn_deg < max_turn_deg")
+
+
+@dataclass(frozen=True)
 class CorrectionConfig:
-    """How the hook triggers, decides, bounds and executes a correction.
+    """How the hook triggers, decides, bounds and executes a correction: one tree.
+
+    The sub-configs, each reachable from Python and from the CLIs (``--hook.choice.margin 0.5``):
+    ``trigger`` (:class:`~.trigger.TriggerConfig`: when a grasp moment fires), ``choice``
+    (:class:`~.grasp_choice.ChoiceConfig`: the gate's and the search's margins and grid),
+    ``stability`` (:class:`~.stability.StabilityConfig`: the hand and friction the stability
+    model assumes), ``detection`` (:class:`~ms_graspcorrect.detection.detector.DetectionConfig`:
+    the iterative VQA), ``goal`` (:class:`~ms_graspcorrect.goal.GoalConfig`: the goal image) and
+    ``execution`` (:class:`ExecutionConfig`: the bounds and the re-grasp's motion).
+
+    The flat keywords of earlier versions still work and land in their sub-config
+    (``CorrectionConfig(back_off=0.06)`` is ``CorrectionConfig(execution=ExecutionConfig(back_off=0.06))``;
+    :data:`FLAT`), and read back the same way (``config.back_off``).
 
     Attributes:
         correction: ``gated`` (default): keep a stable policy grasp that the prior accepts (the
@@ -48,32 +114,8 @@ class CorrectionConfig:
             finger), fit the object's frame (centre, axes, polarity) on the nearest earlier frame,
             up to 30 steps further back, that sees it whole (:mod:`.wide_view`), so that the
             grasp prior's offsets can be checked; ``False``: only on o_t(g)-W.
-        close_below: a gripper command below this is "close" (ManiSkill's Panda: -1 closed, +1 open).
-        open_above: the jaws count as open when each finger joint is above this (m; max 0.04).
-        min_pixels: hand-camera pixels of a movable object between the jaws that make a grasp moment.
-        max_shift: a corrected TCP further than this (m) from the policy's is refused.
-        max_turn_deg: a corrected TCP turned further than this about any axis is refused.
-        min_shift, min_turn_deg: a corrected TCP closer than both of these to the policy's is not
-            worth a re-grasp: the policy's grasp is kept, as ``already-stable`` (the gate's
-            special case for grasps the model would nudge by less).
         stage_budget_s: a correction whose stages took longer (local compute and VLM time
             together) is abandoned.
-        back_off: how far (m) the open hand rises along the approach axis before re-approaching.
-        release_steps: control steps the hand holds there, open, before it moves on: where the
-            policy's fingers pressed on the object (a finger on a mug's rim tilts it 9-13 deg), the
-            object rocks back before the re-grasp.
-        look_again: once backed off, render the hand camera again and carry the corrected grasp
-            along with the object if it moved since o_t(g)-W (the policy's own approach pushes
-            some objects 7-80 mm before its jaws close), by more than ``look_again_shift`` (m) or
-            ``look_again_turn_deg``; only when both views show the whole object (or its rim).
-        fitness_margin: where the task's grasp prior has a success model (fitted from labelled
-            attempts, :mod:`.success_model`), a stable grasp inside the prior is still corrected
-            when its predicted success lies more than this below the best its view allows.
-        max_rise: keep the policy's grasp when the object's top rose more than this (m) between
-            o_t(g)-W and o_t(g) (:func:`.second_look.object_rise`: a jaw on a rim tipped it up,
-            and letting go would drop it); ``None``: never.
-        descend_steps, settle_steps, close_steps: control steps of the final descent, of holding
-            still before closing, and of closing.
         snapshot: what the ring keeps each step for the pre-grasp frame. ``physx`` (default): the
             CPU physics system's packed state (``PhysxCpuSystem.pack``, a few us a step), the whole
             scene exactly; on the GPU backend, which cannot pack, it falls back to ``full``.
@@ -106,6 +148,12 @@ class CorrectionConfig:
         rerun_path: also write a rerun recording (.rrd) here.
     """
 
+    trigger: TriggerConfig = field(default_factory=TriggerConfig)
+    choice: ChoiceConfig = field(default_factory=ChoiceConfig)
+    stability: StabilityConfig = field(default_factory=StabilityConfig)
+    detection: DetectionConfig = field(default_factory=DetectionConfig)
+    goal: GoalConfig = field(default_factory=GoalConfig)
+    execution: ExecutionConfig = field(default_factory=ExecutionConfig)
     correction: str = "gated"
     grasp_prior: object = "auto"
     route: str = "geometric"
@@ -116,24 +164,7 @@ class CorrectionConfig:
     blocking: bool = False
     window: int = PRE_GRASP_WINDOW
     whole_view: bool = True
-    close_below: float = 0.0
-    open_above: float = 0.015
-    min_pixels: int = 12
-    max_shift: float = 0.06
-    max_turn_deg: float = 60.0
-    min_shift: float = 0.005
-    min_turn_deg: float = 5.0
     stage_budget_s: float = 60.0
-    back_off: float = 0.05
-    release_steps: int = 5
-    look_again: bool = True
-    look_again_shift: float = 0.002
-    look_again_turn_deg: float = 3.0
-    fitness_margin: float = 0.3
-    max_rise: float | None = 0.012
-    descend_steps: int = 10
-    settle_steps: int = 3
-    close_steps: int = 8
     snapshot: str = "physx"
     pre_frame: str = "shadow"
     compose_goal: bool = True
@@ -160,11 +191,33 @@ class CorrectionConfig:
             raise ValueError(f"gcbc_override_mm must be > 0 or None; got {self.gcbc_override_mm}")
         if self.max_corrections is not None and self.max_corrections < 0:
             raise ValueError(f"max_corrections must be >= 0 or None; got {self.max_corrections}")
-        if not 0 <= self.fitness_margin <= 1:
-            raise ValueError(f"fitness_margin must be between 0 and 1; got {self.fitness_margin}")
         if self.max_log_mb is not None and not self.max_log_mb > 0:
             raise ValueError(f"max_log_mb must be > 0 or None; got {self.max_log_mb}")
-        if self.max_shift <= 0 or self.max_turn_deg <= 0 or self.stage_budget_s <= 0:
-            raise ValueError("max_shift, max_turn_deg and stage_budget_s must be > 0")
-        if not (0 <= self.min_shift < self.max_shift and 0 <= self.min_turn_deg < self.max_turn_deg):
-            raise ValueError("need 0 <= min_shift < max_shift and 0 <= min_turn_deg < max_turn_deg")
+        if self.stage_budget_s <= 0:
+            raise ValueError(f"stage_budget_s must be > 0; got {self.stage_budget_s}")
+        if not 0 <= self.choice.fitness_margin <= 1:
+            raise ValueError(f"fitness_margin must be between 0 and 1; got {self.choice.fitness_margin}")
+
+
+#: The flat keywords of earlier versions and the sub-config each now lives in.
+FLAT = {**dict.fromkeys(("close_below", "open_above", "min_pixels"), "trigger"), "fitness_margin": "choice",
+        **dict.fromkeys(("max_shift", "max_turn_deg", "min_shift", "min_turn_deg", "back_off", "release_steps",
+                         "look_again", "look_again_shift", "look_again_turn_deg", "max_rise", "descend_steps",
+                         "settle_steps", "close_steps"), "execution")}
+_init_tree = CorrectionConfig.__init__
+
+
+def _init_with_flat_keywords(self, *args, **kwargs):
+    moved: dict[str, dict] = {}
+    for name in [k for k in kwargs if k in FLAT]:
+        moved.setdefault(FLAT[name], {})[name] = kwargs.pop(name)
+    for group, values in moved.items():
+        base = kwargs.get(group) or CorrectionConfig.__dataclass_fields__[group].default_factory()
+        kwargs[group] = replace(base, **values)
+    _init_tree(self, *args, **kwargs)
+
+
+CorrectionConfig.__init__ = _init_with_flat_keywords
+for _name, _group in FLAT.items():
+    setattr(CorrectionConfig, _name, property(lambda self, g=_group, n=_name: getattr(getattr(self, g), n),
+                                              doc=f"``{_group}.{_name}`` (read-only: the flat name of earlier versions)"))

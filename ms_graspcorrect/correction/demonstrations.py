@@ -1,9 +1,9 @@
 """Grasps from demonstrations in ManiSkill's own trajectory format, for fitting a grasp prior.
 
-:func:`record_demonstrations` runs a policy under ManiSkill's ``RecordEpisode`` wrapper (the
-``.h5`` + ``.json`` pair that ``mani_skill.trajectory.replay_trajectory`` reads, with the env
-states). :func:`trajectory_grasps` reads such a pair (recorded here or anywhere else, e.g. by
-ManiSkill's motion-planning solutions) and, for each episode, finds the grasp moment (the first
+:func:`trajectory_grasps` reads a trajectory in ManiSkill's ``RecordEpisode`` format (the ``.h5``
++ ``.json`` pair that ``mani_skill.trajectory.replay_trajectory`` reads, with the env states),
+recorded by :func:`ms_graspcorrect.baselines.policy_recordings.record_demonstrations` or anywhere else (e.g.
+ManiSkill's motion-planning solutions), and, for each episode, finds the grasp moment (the first
 step whose action closes the open jaws around a movable object, as the hook's trigger sees it),
 restores the state W steps earlier, renders the hand camera and returns the object as that view
 sees it with the TCP at the grasp: exactly what the hook sees at its own grasp moments.
@@ -27,40 +27,6 @@ from .stability import ObjectModel
 from .target import grasp_target
 from .trigger import GraspTrigger
 from .wide_view import look_back
-
-
-def record_demonstrations(task: str, policy_spec: str, seeds, out: str | Path, max_steps: int | None = None,
-                          only_success: bool = True, progress: bool = True) -> Path:
-    """Run ``policy_spec`` (see :func:`ms_graspcorrect.baselines.policies.load_policy`) for
-    ``seeds`` under ``RecordEpisode`` into ``<out>/<task>.h5``; failed episodes are dropped when
-    ``only_success``; ``max_steps`` defaults to the task's (:func:`~ms_graspcorrect.envs.episode_steps`).
-    Returns the .h5 path."""
-    from mani_skill.utils.wrappers.record import RecordEpisode
-    from tqdm import tqdm
-
-    from ms_graspcorrect.baselines.policies import load_policy
-    from ms_graspcorrect.envs import episode_steps, make_env
-
-    out = Path(out)
-    max_steps = episode_steps(task) if max_steps is None else max_steps
-    env = make_env(task, max_episode_steps=max_steps)
-    rec = RecordEpisode(env, str(out), trajectory_name=task, save_video=False, save_on_reset=False,
-                        source_type="ms-graspcorrect", source_desc=f"policy {policy_spec}")
-    policy = load_policy(policy_spec, env, task)
-    for seed in tqdm(list(seeds), desc=f"demonstrations {task}", disable=not progress):
-        obs, _ = rec.reset(seed=int(seed))
-        policy.reset(int(seed))
-        info = {}
-        for _ in range(max_steps):
-            obs, _, _, _, info = rec.step(policy.act(obs))
-            if getattr(policy, "done", False):
-                break
-        if bool(info["success"][0]) or not only_success:
-            rec.flush_trajectory(ignore_empty_transition=True)
-        else:
-            rec.flush_trajectory(save=False)
-    rec.close()
-    return out / f"{task}.h5"
 
 
 def _rename_robot(state: dict, u) -> dict:

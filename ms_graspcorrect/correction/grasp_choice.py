@@ -229,7 +229,8 @@ def route_override(model: ObjectModel, policy_tcp: np.ndarray, half_span: float,
 
 
 def gate_on_frame(frame, target_id: int, robot_ids: np.ndarray, tcp: np.ndarray, half_span: float,
-                  prior: GraspPrior | None, min_pixels: int = 12) -> GraspChoice | None:
+                  prior: GraspPrior | None, min_pixels: int = 12, stability: StabilityConfig | None = None,
+                  config: ChoiceConfig | None = None) -> GraspChoice | None:
     """The gate alone on one camera frame (e.g. o_t(g), with the open fingers around the object):
     the :class:`GraspChoice` when it keeps the policy's grasp as stable, else ``None``."""
     from ms_graspcorrect.detection.geometry import ObjectView
@@ -237,8 +238,8 @@ def gate_on_frame(frame, target_id: int, robot_ids: np.ndarray, tcp: np.ndarray,
     mask = frame.segmentation[0] == target_id
     if int(mask.sum()) < min_pixels:
         return None
-    model = ObjectModel.before_grasp(ObjectView.from_frame(frame, mask), frame.segmentation[0], robot_ids, tcp)
-    choice = choose_grasp(model, tcp, half_span, prior, proposals=[])
+    model = ObjectModel.before_grasp(ObjectView.from_frame(frame, mask), frame.segmentation[0], robot_ids, tcp, stability)
+    choice = choose_grasp(model, tcp, half_span, prior, proposals=[], stability=stability, config=config)
     return choice if choice.keep and choice.reason == "policy-grasp-stable" else None
 
 

@@ -60,7 +60,7 @@ PRIOR_DIR = Path(__file__).parent / "priors"
 #: reference grasp, half a half-length from the tail, lies 4.25-6.25 cm from it as the pegs vary).
 #: ``yaw``: with the Panda pads' 49 deg friction cone a grasp turned 30 deg still holds, and a
 #: policy that re-aligns from the object's observed pose absorbs the turn (12 deg re-grasped
-#: grasps that held; checked on development seeds, docs/results.md). ``along`` is loose: closing jaws push the object to their centre that way, so an offset along
+#: grasps that held; checked on development seeds, docs/history/results_rounds_1-8.md). ``along`` is loose: closing jaws push the object to their centre that way, so an offset along
 #: the closing axis only matters once the object no longer fits between the open jaws.
 FLOORS = dict(yaw=30.0, across=0.25, along=1.0, end=0.015)
 #: Outcome-fitted tolerances: this quantile of the successful attempts' deviations, at least these.

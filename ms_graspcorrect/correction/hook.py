@@ -43,27 +43,27 @@ import numpy as np
 import torch
 
 from ms_graspcorrect.cameras import capture
-from ms_graspcorrect.detection.detector import DetectionConfig, GraspDetector
+from ms_graspcorrect.detection.detector import GraspDetector
 from ms_graspcorrect.detection.geometry import ObjectView
-from ms_graspcorrect.goal import GoalComposer, GoalConfig
+from ms_graspcorrect.goal import GoalComposer
 from ms_graspcorrect.grasp_moment import HAND_CAMERA, robot_segmentation_ids
 from ms_graspcorrect.kinematics import PandaIK
 
 from .config import CorrectionConfig
 from .control import check_control_mode, control_action
 from .execution import check_correction, plan_regrasp
-from .grasp_choice import ChoiceConfig, choose_grasp, gate_on_frame, route_override
+from .grasp_choice import choose_grasp, gate_on_frame, route_override
 from .grasp_prior import ObjectFrame, resolve_prior
 from .proposal import compose_goal, route_proposal
 from .recording import OUTER_RECORDER_MESSAGE, outer_recorder
 from .records import CorrectionRecord, RecordWriter
-from .routes import ActionRoute, make_route
+from .routes import ActionRoute, is_learned, is_reference, make_route
 from .second_look import follow_object, object_rise
 from .shadow import ShadowScene, frame_steps_back, pre_grasp_frame
 from .snapshots import SnapshotRing
 from .stability import ObjectModel
 from .target import grasp_target, task_id
-from .trigger import GraspTrigger, TriggerConfig, grasp_limit
+from .trigger import GraspTrigger, grasp_limit
 from .wide_view import WIDE_STEPS, look_back
 
 class GraspCorrect(gym.Wrapper):
@@ -91,11 +91,11 @@ class GraspCorrect(gym.Wrapper):
         if HAND_CAMERA not in u.scene.sensors:
             raise ValueError(f"GraspCorrect needs the hand camera {HAND_CAMERA!r}: make the env with "
                              f"robot_uids='panda_wristcam' (it has {sorted(u.scene.sensors)})")
-        self.detector = detector or GraspDetector(config=DetectionConfig())
-        self.composer = composer or GoalComposer(GoalConfig())
+        self.detector = detector or GraspDetector(config=c.detection)
+        self.composer = composer or GoalComposer(c.goal)
         self.route = route or make_route(c.route, c.checkpoint, c.grasp_depth)
         self.prior = resolve_prior(c.grasp_prior, task_id(u))
-        self.trigger = GraspTrigger(TriggerConfig(c.close_below, c.open_above, c.min_pixels))
+        self.trigger = GraspTrigger(c.trigger)
         self.ik = PandaIK(device=u.device)
         self.snapshots = SnapshotRing(env, c.snapshot, c.window, max(WIDE_STEPS) if c.whole_view else 0)
         self.snapshot = self.snapshots.kind
@@ -271,13 +271,13 @@ class GraspCorrect(gym.Wrapper):
 
         t0 = time.perf_counter()
         half_span = float(u.agent.robot.get_qpos()[b, -2:].mean())
-        model = ObjectModel.before_grasp(view, pre.segmentation[0], robot_segmentation_ids(self.env), tcp)
+        model = ObjectModel.before_grasp(view, pre.segmentation[0], robot_segmentation_ids(self.env), tcp, c.stability)
         whole = self._whole_view(b, rec, model, target_id, tcp) if c.whole_view else None
         self._stage(rec, "perception", t0)
         base_m = base.to_transformation_matrix()[b].cpu().numpy().astype(np.float64)
         stages = dict(b=b, frame=frame, pre=pre, view=view, tcp=tcp, tcp_pre=tcp_pre, base_m=base_m, target_id=target_id)
         frame_pre = None  # the object's frame on o_t(g)-W, when the choice computed it
-        if self.route.name == "oracle":  # the evaluation's upper bound: the reference grasp, unscored
+        if is_reference(self.route):  # the evaluation's upper bound: the reference grasp, unscored
             corrected = self._proposal(rec, stages)
         elif c.correction == "proposal":  # the first round's behaviour: always the route's grasp
             corrected = self._proposal(rec, stages)
@@ -298,16 +298,17 @@ class GraspCorrect(gym.Wrapper):
                 return [] if pose is None else [(self.route.name, pose, intent)]
 
             choice = choose_grasp(model, tcp, half_span, self.prior, proposals=proposals, prefer_proposal=prefer,
-                                  frame=whole, config=ChoiceConfig(fitness_margin=c.fitness_margin))
+                                  frame=whole, stability=c.stability, config=c.choice)
             fallback = rec.reason if rec.detection_fallback and rec.reason else ""
             rec.policy_grasp, rec.chosen_grasp = choice.policy, choice.chosen or None
             rec.reason = choice.reason + (f"; {fallback}" if fallback else "")
             self._stage(rec, "choice", t0 + sum(rec.seconds.get(k, 0.0) for k in ("detection", "goal", "route")))
-            if choice.keep and c.gcbc_override_mm is not None and self.route.name == "gcbc" \
+            if choice.keep and c.gcbc_override_mm is not None and is_learned(self.route) \
                     and choice.reason == "policy-grasp-stable":
                 pose = self._proposal(rec, stages)  # GCBC knows the task's grasp, the gate only whether it holds
                 over = None if pose is None else route_override(model, tcp, half_span, self.prior, pose,
-                                                                c.gcbc_override_mm / 1000)
+                                                                c.gcbc_override_mm / 1000, stability=c.stability,
+                                                                config=c.choice)
                 if over is not None:
                     choice, rec.chosen_grasp, rec.reason = over, over.chosen, over.reason
             if choice.keep:
@@ -337,7 +338,7 @@ class GraspCorrect(gym.Wrapper):
         plan, backed_off = plan_regrasp(self.env, self.ik, b, tcp, corrected, *grip, c.back_off, c.descend_steps,
                                         c.settle_steps, c.close_steps, c.release_steps)
         self._stage(rec, "plan", t0)
-        if c.look_again and self.route.name != "oracle":
+        if c.look_again and not is_reference(self.route):
             frame_pre = frame_pre if frame_pre is not None else (whole or ObjectFrame.from_model(model))
             self._look[b] = dict(at=backed_off, frame=frame_pre, whole=model.complete or frame_pre.measurable,
                                  corrected=corrected, tcp=tcp, target_id=target_id, grip=grip)
@@ -347,7 +348,8 @@ class GraspCorrect(gym.Wrapper):
         """The object's frame, from earlier frames too where o_t(g)-W cuts the object off (:mod:`.wide_view`)."""
         w, shadow = rec.pre_frame_steps, self.config.pre_frame == "shadow"
         frame, k = look_back(lambda k: frame_steps_back(self.env, self.snapshots, self.shadow, b, shadow, w + k),
-                             target_id, robot_segmentation_ids(self.env), tcp, model, min_pixels=self.config.min_pixels)
+                             target_id, robot_segmentation_ids(self.env), tcp, model, min_pixels=self.config.min_pixels,
+                             stability=self.config.stability)
         rec.whole_view_steps = None if k is None else w + k
         return frame
 
@@ -370,7 +372,8 @@ class GraspCorrect(gym.Wrapper):
         u = self.env.unwrapped
         tcp = u.agent.tcp.pose.to_transformation_matrix()[b].cpu().numpy().astype(np.float64)
         choice = gate_on_frame(frame, target_id, robot_segmentation_ids(self.env), tcp,
-                               float(u.agent.robot.get_qpos()[b, -2:].mean()), self.prior, self.config.min_pixels)
+                               float(u.agent.robot.get_qpos()[b, -2:].mean()), self.prior, self.config.min_pixels,
+                               self.config.stability, self.config.choice)
         if choice is None:
             return False
         rec.policy_tcp, rec.policy_grasp = tcp.round(5).tolist(), choice.policy

@@ -14,7 +14,7 @@ from ms_graspcorrect.kinematics import matrix_to_quat
 
 from .config import CorrectionConfig
 from .records import CorrectionRecord
-from .routes import CorrectionContext
+from .routes import CorrectionContext, is_reference
 
 
 def route_proposal(env, detector, route, composer, config: CorrectionConfig, rec: CorrectionRecord, st: dict,
@@ -23,7 +23,7 @@ def route_proposal(env, detector, route, composer, config: CorrectionConfig, rec
     frames and poses (``frame``, ``pre``, ``view``, ``tcp``, ``tcp_pre``, ``base_m``, ``target_id``);
     ``stage(rec, name, t0)``: records a stage's time and enforces the budget."""
     contacts, goal = None, None
-    if route.name != "oracle":
+    if not is_reference(route):
         t0 = time.perf_counter()
         det = detector.detect(st["view"], rec.description, st["tcp_pre"][:3, 1], st["base_m"][:3, 3],
                               keep_images=config.log_dir is not None)

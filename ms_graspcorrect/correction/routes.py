@@ -33,8 +33,15 @@ class CorrectionContext:
 
 
 class ActionRoute(Protocol):
+    """What a route says of itself: ``needs_goal_image`` (the goal is composed for it);
+    ``reference`` (its grasp is the task's own, executed as it is: no detection, no gate, no second
+    look; the evaluation's oracle); ``learned`` (a learned action, which ``gcbc_override_mm`` may
+    put before a grasp the gate keeps). A route that leaves the last two out is neither."""
+
     name: str
     needs_goal_image: bool
+    reference: bool
+    learned: bool
 
     def corrected_pose(self, ctx: CorrectionContext) -> np.ndarray:
         """(4, 4) corrected TCP pose in the world; raise ``ValueError`` when there is none."""
@@ -47,11 +54,11 @@ class GeometricRoute:
     below the object's top). ``depth="policy"`` keeps the policy's depth along the approach axis
     when it is within ``depth_tolerance`` of the contacts' (the idea: the top-down view says where
     on the contour to grip, the policy's demonstrations how deep); it measured worse for the noisy
-    expert and for two of three learned policies (docs/results.md).
+    expert and for two of three learned policies (docs/history/results_rounds_1-8.md).
     """
 
     name = "geometric"
-    needs_goal_image = False
+    needs_goal_image, reference, learned = False, False, False
 
     def __init__(self, contact_offset=(0.0, 0.0, 0.0005), depth: str = "contacts", depth_tolerance: float = 0.01):
         if depth not in ("policy", "contacts"):
@@ -74,10 +81,10 @@ class OracleRoute:
     """The stable grasp the task defines (``reference_grasp()``), nearest of its two symmetric turns."""
 
     name = "oracle"
-    needs_goal_image = False
+    needs_goal_image, reference, learned = False, True, False
 
     def corrected_pose(self, ctx: CorrectionContext) -> np.ndarray:
-        from ms_graspcorrect.baselines.stock_tasks import grasp_spec
+        from ms_graspcorrect.tasks.stock import grasp_spec
 
         ref = grasp_spec(ctx.env.unwrapped).reference_grasp().to_transformation_matrix()[ctx.b].cpu().numpy()
         ref = ref.astype(np.float64)
@@ -90,10 +97,10 @@ class GCBCRoute:
     """The GCBC diffusion policy from a local checkpoint: a^o = pi(o_t(g), o*_t(g), a_t(g))."""
 
     name = "gcbc"
-    needs_goal_image = True
+    needs_goal_image, reference, learned = True, False, True
 
     def __init__(self, checkpoint, device: str = "cpu", seed: int = 0):
-        from ms_graspcorrect.training.policy import GCBCPolicy
+        from ms_graspcorrect.gcbc.policy import GCBCPolicy
 
         self.policy = GCBCPolicy.load(checkpoint, device=device)
         self.seed = seed
@@ -116,6 +123,16 @@ def pose_matrix(p, q_wxyz) -> np.ndarray:
     m[:3, :3] = quat_to_matrix(torch.as_tensor(np.asarray(q_wxyz, dtype=np.float64))[None])[0].numpy()
     m[:3, 3] = p
     return m
+
+
+def is_reference(route) -> bool:
+    """Whether ``route`` executes the task's own grasp (:class:`ActionRoute`; ``False`` when unsaid)."""
+    return bool(getattr(route, "reference", False))
+
+
+def is_learned(route) -> bool:
+    """Whether ``route``'s action is learned (:class:`ActionRoute`; ``False`` when unsaid)."""
+    return bool(getattr(route, "learned", False))
 
 
 def make_route(name: str, checkpoint=None, depth: str = "contacts") -> ActionRoute:

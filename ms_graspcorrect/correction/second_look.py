@@ -39,7 +39,7 @@ def follow_object(env, ik, config, b: int, look: dict):
     if not rec["seen"]:
         return rec, None, None
     model = ObjectModel.before_grasp(ObjectView.from_frame(frame, mask), frame.segmentation[0],
-                                     robot_segmentation_ids(env), look["tcp"])
+                                     robot_segmentation_ids(env), look["tcp"], c.stability)
     before, now = look["frame"], ObjectFrame.from_model(model)
     whole = (model.complete or now.measurable) and (look["whole"] or before.measurable)
     if whole:

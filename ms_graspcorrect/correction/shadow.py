@@ -4,7 +4,7 @@ The gate needs the hand camera W steps before the grasp, o_t(g)-W. Rendering it 
 simulator to a snapshot and back is not exact: PhysX's contact caches and warm-start impulses are
 not in a packed state, so a grasp the hook then keeps is not the policy's grasp bit for bit, and
 with a cup wedged on a jaw that difference flipped successes into failures (StackCups-v2,
-docs/results.md). The shadow is the same env made again from its registration (``env.spec``),
+docs/history/results_rounds_1-8.md). The shadow is the same env made again from its registration (``env.spec``),
 reset with the episode's seed and options (the same scene, the same colours); a snapshot is
 unpacked into *its* physics and rendered there, and the real simulator is never touched.
 

@@ -83,7 +83,7 @@ def extend_frame(frame: ObjectFrame, model: ObjectModel, others: list[ObjectMode
 
 def look_back(render: Callable[[int], object], target_id: int, robot_ids: np.ndarray, tcp: np.ndarray,
               model: ObjectModel, steps=WIDE_STEPS, min_pixels: int = 12,
-              min_agreement: float = 0.9) -> tuple[ObjectFrame, int | None]:
+              min_agreement: float = 0.9, stability=None) -> tuple[ObjectFrame, int | None]:
     """The object's frame for a grasp scored on ``model`` (o_t(g)-W), and how many steps further
     back the frame it came from was (``None``: o_t(g)-W alone).
 
@@ -114,7 +114,7 @@ def look_back(render: Callable[[int], object], target_id: int, robot_ids: np.nda
         view = ObjectView.from_frame(shot, mask)
         if agreement(model, view) < min_agreement:
             break
-        wide = ObjectModel.before_grasp(view, seg, robot_ids, tcp)
+        wide = ObjectModel.before_grasp(view, seg, robot_ids, tcp, stability)
         if wide.complete:
             return ObjectFrame.from_model(wide), int(k)
         if elongated:

@@ -36,7 +36,7 @@ def check_counts(seed_sets: int, episodes: int, first_seed_set: int, videos: int
 
 def check_checkpoint(path: str | Path | None) -> None:
     """A GCBC checkpoint (``None``: the shipped one) that exists and reads whole."""
-    from ms_graspcorrect.training.trainer import read_checkpoint
+    from ms_graspcorrect.gcbc.checkpoint import read_checkpoint
     from ms_graspcorrect.weights import default_gcbc_checkpoint
 
     read_checkpoint(Path(path) if path is not None else default_gcbc_checkpoint())

@@ -41,16 +41,20 @@ GCBC_OVERRIDE_MM = 10.0  # with-gcbc-override's bound (docs/gcbc.md)
 
 
 def condition_config(condition: str, checkpoint: str | None = None, log_dir: str | None = None,
-                     blocking: bool = False, grasp_prior: str | None = None) -> tuple[CorrectionConfig, object] | None:
-    """The hook's settings for a condition: (its config, a detection config or ``None`` for the
-    default detector), or ``None`` for ``without``. ``grasp_prior``: a prior file or a folder of
-    ``<task>.json`` priors in place of the packaged ones (the ``*-no-prior`` conditions use none)."""
+                     blocking: bool = False, grasp_prior: str | None = None,
+                     base: CorrectionConfig | None = None) -> tuple[CorrectionConfig, object] | None:
+    """The hook's settings for a condition: (its config, the detection ablation's config or
+    ``None``; the config holds it too), or ``None`` for ``without``. ``grasp_prior``: a prior file
+    or a folder of ``<task>.json`` priors in place of the packaged ones (the ``*-no-prior``
+    conditions use none). ``base``: the config every condition starts from (default:
+    ``CorrectionConfig()``; the CLI's ``--hook.*`` flags)."""
     from ms_graspcorrect.evaluation.detection import ABLATIONS
 
     if condition == "without":
         return None
-    cfg = CorrectionConfig(compose_goal=False, log_dir=log_dir, blocking=blocking,
-                           grasp_prior="auto" if grasp_prior is None else str(grasp_prior))
+    base = base or CorrectionConfig()
+    cfg = replace(base, compose_goal=False, log_dir=log_dir, blocking=blocking or base.blocking,
+                  grasp_prior=base.grasp_prior if grasp_prior is None else str(grasp_prior))
     variants = {"with": {}, "with-no-prior": dict(grasp_prior=None), "with-proposal": dict(correction="proposal"),
                 "with-minimal": dict(correction="minimal"), "oracle": dict(route="oracle"),
                 "with-no-fitness-gate": dict(fitness_margin=1.0),
@@ -67,19 +71,20 @@ def condition_config(condition: str, checkpoint: str | None = None, log_dir: str
         return replace(cfg, **more.get(condition, {})), None
     name = condition.removeprefix("with-")
     if condition.startswith("with-") and name in ABLATIONS:
-        return cfg, ABLATIONS[name]
+        return replace(cfg, detection=ABLATIONS[name]), ABLATIONS[name]
     raise ValueError(f"unknown condition {condition!r}: use without, with, oracle, with-gcbc, with-gcbc-no-prior, with-gcbc-override, with-policy-depth, "
                      f"with-no-prior, with-no-fitness-gate, with-proposal, with-minimal, with-grasp-frame-gate, with-restore or with-<{'|'.join(ABLATIONS)}>")
 
 
 def hook_for(env, condition: str, checkpoint: str | None = None, log_dir: str | None = None,
-             blocking: bool = False, selector=None, grasp_prior: str | None = None) -> GraspCorrect | None:
+             blocking: bool = False, selector=None, grasp_prior: str | None = None,
+             base: CorrectionConfig | None = None) -> GraspCorrect | None:
     """The hook a condition wraps ``env`` in (``None`` for ``without``); ``selector``: a VLM
     selector for the detector (``detection.selectors.vlm_selector_from_cli``; share one across
     hooks, so that they share its failure breaker), else the offline one."""
-    spec = condition_config(condition, checkpoint, log_dir, blocking, grasp_prior)
+    spec = condition_config(condition, checkpoint, log_dir, blocking, grasp_prior, base)
     if spec is None:
         return None
-    cfg, detection = spec
-    detector = None if detection is None and selector is None else GraspDetector(selector=selector, config=detection)
+    cfg, _ = spec
+    detector = None if selector is None else GraspDetector(selector=selector, config=cfg.detection)
     return GraspCorrect(env, cfg, detector=detector)

@@ -86,8 +86,8 @@ class EpisodeRunner:
 
     def __init__(self, policy_dir: str = "results/policies", checkpoint: str | None = None,
                  control_mode: str = "pd_joint_pos", blocking: bool = False, selector=None, fresh_scene: bool = False,
-                 grasp_prior: str | None = None):
-        self.policy_dir, self.checkpoint, self.control_mode = policy_dir, checkpoint, control_mode
+                 grasp_prior: str | None = None, hook=None):
+        self.policy_dir, self.checkpoint, self.control_mode, self.hook = policy_dir, checkpoint, control_mode, hook
         self.blocking, self.selector, self.fresh_scene, self.grasp_prior = blocking, selector, fresh_scene, grasp_prior
         self.task, self.env, self.hooks, self.policies = None, None, {}, {}
 
@@ -102,7 +102,7 @@ class EpisodeRunner:
             self.env = make_env(task, max_episode_steps=episode_steps(task), control_mode=self.control_mode)
         if cond not in self.hooks:
             self.hooks[cond] = hook_for(self.env, cond, self.checkpoint, blocking=self.blocking, selector=self.selector,
-                                        grasp_prior=self.grasp_prior)
+                                        grasp_prior=self.grasp_prior, base=self.hook)
         if pol not in self.policies:
             self.policies[pol] = load_policy(pol, self.env, task, self.policy_dir)
         return run_episode(self.env, self.hooks[cond], self.policies[pol], seed=1000 * s + i,
@@ -126,8 +126,10 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
              policy_dir: str = "results/policies", checkpoint: str | None = None,
              control_mode: str = "pd_joint_pos", first_seed_set: int = 0, progress: bool = True,
              blocking: bool = False, selector=None, fresh_scene: bool = False, ray: dict | None = None,
-             grasp_prior: str | None = None) -> list[dict]:
+             grasp_prior: str | None = None, hook=None) -> list[dict]:
     """Run the jobs not yet on disk (see the module docstring) and return this run's rows;
+    ``hook``: the :class:`~ms_graspcorrect.correction.CorrectionConfig` every hooked condition
+    starts from (default: the hook's defaults; it is part of each row's run identity);
     ``selector``: a VLM selector for every hook's detector (default: offline); ``fresh_scene``:
     rebuild the scene at every reset (see :func:`run_episode`); ``ray``: run the episodes on Ray
     workers (:func:`~ms_graspcorrect.evaluation.distributed.run_on_ray`'s options, e.g.
@@ -142,7 +144,7 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
     mode = "blocking" if blocking else "waiting"
     wanted = jobs(tasks, policies, conditions, seed_sets, episodes, first_seed_set)
     vlm = None if selector is None else selector.name
-    idents = {(t, p, c): job_identity(t, p, c, control_mode, policy_dir, checkpoint, blocking, vlm, grasp_prior)
+    idents = {(t, p, c): job_identity(t, p, c, control_mode, policy_dir, checkpoint, blocking, vlm, grasp_prior, hook)
               for t in tasks for p in policies for c in conditions}
     if fresh_scene:
         for ident in idents.values():
@@ -159,7 +161,7 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
     done = {j for j in wanted if hashes[j[:3]] in on_disk.get(j, ())}
     todo = [j for j in wanted if j not in done]
     settings = dict(policy_dir=policy_dir, checkpoint=checkpoint, control_mode=control_mode, blocking=blocking,
-                    selector=selector, fresh_scene=fresh_scene, grasp_prior=grasp_prior)
+                    selector=selector, fresh_scene=fresh_scene, grasp_prior=grasp_prior, hook=hook)
     with open_append(path) as f:
         def write(job: tuple, row: dict) -> None:  # the only writer of episodes.jsonl
             task, pol, cond, s, i = job
@@ -334,14 +336,14 @@ def write_summary(rows: list[dict], out: Path, conditions=CONDITIONS) -> str:
 
 
 def record_video(task: str, policy_spec: str, condition: str, seed: int, path: Path, policy_dir: str = "results/policies",
-                 fps: int = 20, checkpoint: str | None = None, grasp_prior: str | None = None) -> dict:
+                 fps: int = 20, checkpoint: str | None = None, grasp_prior: str | None = None, base=None) -> dict:
     """An mp4 of one episode from the env's render camera (rendering every step: slow, ~0.3 s a frame)."""
     import imageio.v2 as imageio
 
     from ms_graspcorrect.baselines.policies import load_policy
 
     env = make_env(task, render=True, max_episode_steps=episode_steps(task))
-    hook = hook_for(env, condition, checkpoint, grasp_prior=grasp_prior)
+    hook = hook_for(env, condition, checkpoint, grasp_prior=grasp_prior, base=base)
     frames: list = []
     row = run_episode(env, hook, load_policy(policy_spec, env, task, policy_dir), seed, max_steps=episode_steps(task),
                       frames=frames)

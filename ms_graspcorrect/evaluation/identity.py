@@ -28,7 +28,7 @@ from ms_graspcorrect.run_identity import RunMismatch, bytes_digest, differences,
 
 def job_identity(task: str, policy: str, condition: str, control_mode: str, policy_dir: str | Path,
                  checkpoint: str | None = None, blocking: bool = False, vlm: str | None = None,
-                 grasp_prior: str | None = None) -> dict:
+                 grasp_prior: str | None = None, base=None) -> dict:
     """The identity of a (task, policy, condition) job (see the module docstring)."""
     from ms_graspcorrect.evaluation.conditions import condition_config
 
@@ -36,14 +36,12 @@ def job_identity(task: str, policy: str, condition: str, control_mode: str, poli
     pfile = policy_file(policy, task, policy_dir)
     if pfile is not None:
         ident["policy_file"] = file_digest(pfile) if pfile.is_file() else f"missing: {pfile}"
-    spec = condition_config(condition, checkpoint, blocking=blocking, grasp_prior=grasp_prior)
+    spec = condition_config(condition, checkpoint, blocking=blocking, grasp_prior=grasp_prior, base=base)
     if spec is not None:
-        cfg, detection = spec
+        cfg, _ = spec  # the tree holds the detection config (an ablation's too)
         hook = {k: v for k, v in asdict(cfg).items() if k not in ("log_dir", "max_log_mb", "rerun_path", "keep_images", "grasp_prior")}
         prior = resolve_prior(cfg.grasp_prior, task)
         hook["grasp_prior"] = None if prior is None else bytes_digest(json.dumps(asdict(prior), sort_keys=True).encode())
-        if detection is not None:
-            hook["detection"] = asdict(detection)
         if cfg.route == "gcbc":
             from ms_graspcorrect.weights import default_gcbc_checkpoint
 

@@ -1,6 +1,6 @@
 """Weights shipped with the package (package data), each with a provenance file beside it.
 
-``gcbc_cpu.pt``: the GCBC policy behind docs/gcbc.md's and docs/results.md's GCBC rows; its
+``gcbc_cpu.pt``: the GCBC policy behind docs/gcbc.md's and docs/history/results_rounds_1-8.md's GCBC rows; its
 ``gcbc_cpu.json`` records the training command, the data, the git revision and the held-out errors.
 """
 

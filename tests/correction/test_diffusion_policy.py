@@ -126,3 +126,57 @@ def test_held_actions_relative_joints_and_a_two_level_gripper(demos, tmp_path):
     # the chunk comes back absolute: the net's relative arm targets plus the joints now
     assert chunk.shape == (1, SMALL.pred_horizon, 8)
     assert (chunk[0, :, :7] - history[0, -1, :7]).abs().max() <= (policy.stats["act_max"] - policy.stats["act_min"])[:7].max()
+
+
+def test_the_first_n_demonstrations_and_a_training_curve_with_loadable_ema_weights(demos, tmp_path):
+    """``num_demos`` takes the file's first N trajectories (as ManiSkill's ``--num-demos``); every
+    ``curve_every`` steps the held-out action error is logged and the EMA weights are kept, and
+    those weights load as a policy that acts."""
+    _, path = demos
+    with pytest.raises(ValueError, match="num_demos=99"):
+        train(path, tmp_path / "many", replace(SMALL, steps=2, num_demos=99), progress=False)
+    report = train(path, tmp_path / "c", replace(SMALL, steps=4, num_demos=6), progress=False, curve_every=2)
+    assert report["trajectories"] == 6
+    rows = [json.loads(line) for line in (tmp_path / "c" / "dp_curve.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in rows] == [2, 4] and [r["windows_seen"] for r in rows] == [2 * SMALL.batch, 4 * SMALL.batch]
+    assert all(r["held_out_action_mse"] > 0 for r in rows)
+    policy = DiffusionPolicy.load(tmp_path / "c" / "ema_000004.pt")
+    history = torch.randn(1, SMALL.obs_horizon, policy.ck["obs_dim"])
+    assert torch.isfinite(policy.sample(history)).all()
+
+
+def test_a_signal_mid_training_writes_its_step_and_a_resume_goes_on(demos, tmp_path):
+    """SIGTERM (as a scheduler or Ctrl-C sends) stops the DP's training after its step with the
+    checkpoint written and says how to go on; ``--resume`` then continues from that step."""
+    import signal
+    import subprocess
+    import sys
+    import threading
+
+    _, path = demos
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "ms_graspcorrect.baselines.diffusion_policy", "--demos", str(path), "--out", str(out),
+           "--steps", "100000", "--batch", "8"]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+    seen, err = threading.Event(), []
+
+    def read():
+        for chunk in iter(lambda: proc.stderr.read(64), ""):
+            err.append(chunk)
+            if "DP PickCube-v1:" in "".join(err[-4:]) and "/100000" in "".join(err[-4:]):
+                seen.set()
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    assert seen.wait(180), "".join(err)[-2000:]
+    proc.send_signal(signal.SIGTERM)
+    proc.wait(timeout=120)
+    reader.join(timeout=30)
+    assert proc.returncode != 0
+    message = "".join(err)
+    assert "SIGTERM at step" in message and "--resume goes on" in message, message[-1000:]
+    step = torch.load(out / "dp.pt", map_location="cpu", weights_only=False)["step"]
+    assert step >= 1
+    done = subprocess.run(cmd + ["--resume", "--until", str(step + 2)], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert torch.load(out / "dp.pt", map_location="cpu", weights_only=False)["step"] == step + 2

@@ -89,6 +89,7 @@ def report_seed(folder):
     return seed
 
 
+@pytest.mark.slow  # 30 s: four PlaceCups-v2 demonstrations and a policy trained on them
 def test_a_task_of_several_grasps_gives_one_grasps_keyframes_per_grasp(tmp_path, state_env):
     """PlaceCups-v2 places 1, 2 or 3 mugs: a demonstration holds one grasp's segments per mug,
     zero-filled past its last, and the policy runs as many grasps as the episode's variation needs."""

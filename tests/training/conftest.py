@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from ms_graspcorrect.training import pairs
-from ms_graspcorrect.training.config import ModelConfig, TrainConfig
+from ms_graspcorrect.gcbc.config import ModelConfig, TrainConfig
 
 TASK = "InsertPeg-v1"
 SEEDS = range(4)

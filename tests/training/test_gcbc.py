@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 import torch
 
-from ms_graspcorrect.training import geometry
-from ms_graspcorrect.training.config import from_dict, to_dict
+from ms_graspcorrect.gcbc import geometry
+from ms_graspcorrect.gcbc.config import from_dict, to_dict
 from ms_graspcorrect.training.data import PairDataset
 from ms_graspcorrect.training.evaluate import evaluate
 from ms_graspcorrect.training.trainer import load_policy, read_checkpoint, save_checkpoint, train
-from ms_graspcorrect.training.config import replace
-from ms_graspcorrect.training.model import GCBCModel, NoiseSchedule
+from ms_graspcorrect.gcbc.config import replace
+from ms_graspcorrect.gcbc.model import GCBCModel, NoiseSchedule
 
 from .conftest import tiny_config
 
@@ -164,7 +164,7 @@ def test_ddp_two_processes_gloo(pair_root, tmp_path):
 
 def test_policy_api_for_the_hook(pair_root, tiny_data, tmp_path):
     from ms_graspcorrect.training import pairs
-    from ms_graspcorrect.training.policy import GCBCPolicy
+    from ms_graspcorrect.gcbc.policy import GCBCPolicy
 
     model = GCBCModel(tiny_config())
     model.normalizer.fit(tiny_data.current_action, tiny_data.goal_action)
@@ -201,7 +201,7 @@ def test_export_keeps_the_policy_and_records_its_provenance(tiny_data, tmp_path)
 def test_the_shipped_checkpoint_loads_and_says_where_it_came_from():
     """The package's default GCBC weights (package data, at most 25 MB): a policy for the tasks it
     was trained on, with its training command, data and git revision beside it."""
-    from ms_graspcorrect.training.policy import GCBCPolicy
+    from ms_graspcorrect.gcbc.policy import GCBCPolicy
     from ms_graspcorrect.weights import default_gcbc_checkpoint, provenance
 
     path = default_gcbc_checkpoint()
