@@ -80,25 +80,16 @@ from typing import Callable, Optional
 
 import numpy as np
 import sapien
-from scipy.spatial.transform import Rotation
-import toppra
-import toppra.algorithm
-import toppra.constraint
 import torch
-import trimesh
-from transforms3d.euler import euler2quat
 from transforms3d.quaternions import axangle2quat, qmult
 
-from mani_skill.examples.motionplanning.base_motionplanner.utils import (
-    compute_grasp_info_by_obb,
-    get_actor_obb,
-)
+from mani_skill.examples.motionplanning.base_motionplanner.utils import compute_grasp_info_by_obb
 
-OPEN = 1.0
-CLOSED = -1.0
-FINGER_LENGTH = 0.025
-DOWN = np.array([0, 0, -1])  # the solutions approach every grasp straight down
-MOVE_GROUP = "panda_hand_tcp"
+from .solutions import TASKS as SOLUTIONS
+from .solutions.common import CLOSED, DOWN, FINGER_LENGTH, MOVE_GROUP, OPEN  # noqa: F401 (OPEN, CLOSED: the policy's commands)
+from .solutions.common import sp as _sp
+from .solutions.screw_planner import _ScrewPlanner
+
 
 #: Per-task grasp noise: (position sigma in metres along world x and along world y, yaw sigma
 #: in degrees about world z).  Calibrated on the 30 seeds of :data:`CALIBRATION_SEEDS` with
@@ -119,136 +110,6 @@ _LIMIT_SCALE = {"PegInsertionSide-v1": 0.75, "PlugCharger-v1": 0.5}
 
 #: The 30 calibration seeds.
 CALIBRATION_SEEDS = tuple(range(0, 10)) + tuple(range(1000, 1010)) + tuple(range(2000, 2010))
-
-
-def _sp(pose) -> sapien.Pose:
-    """A batched ManiSkill pose (num_envs=1) or a sapien.Pose, as a sapien.Pose."""
-    if isinstance(pose, sapien.Pose):
-        return pose
-    return pose.sp
-
-
-class _ScrewPlanner:
-    """Straight-line (screw) TCP motions on SAPIEN's Pinocchio model of the robot, timed like mplib.
-
-    ``plan_screw`` interpolates the screw from the current TCP pose to the target (waypoints
-    every 0.02 of the exponential-coordinate norm, ~2 cm or ~1 deg), solves each waypoint with
-    Newton steps on the spatial Jacobian starting from the previous one, checks the joint
-    limits, and time-parametrises the joint path like ``mplib.Planner.TOPP`` (toppra, joint
-    velocity and acceleration limits, constant-acceleration parametriser) sampled at the control
-    time step.  A target the TCP already sits at (< 1e-4 twist) gives a one-waypoint plan.
-    """
-
-    def __init__(self, robot, move_group: str, n_arm: int, limit_scale: float):
-        self.robot = robot
-        self.model = robot._objs[0].create_pinocchio_model()
-        self.ee = [link.get_name() for link in robot.get_links()].index(move_group)
-        self.n_arm = n_arm
-        limits = robot.get_qlimits().cpu().numpy()[0]
-        self.lower, self.upper = limits[:, 0], limits[:, 1]
-        self.vel_limits = np.ones(n_arm) * limit_scale
-        self.acc_limits = np.ones(n_arm) * limit_scale
-        self.base_inv = _sp(robot.pose).inv()
-
-    def ee_pose(self, qpos: np.ndarray) -> sapien.Pose:
-        """The move-group link's world pose at ``qpos`` (all joints)."""
-        self.model.compute_forward_kinematics(qpos)
-        return self.base_inv.inv() * self.model.get_link_pose(self.ee)
-
-    @staticmethod
-    def _log(T: np.ndarray) -> np.ndarray:
-        """Exponential coordinates [v, w] of a rigid transform (the spatial twist T = exp(.)).
-
-        Unlike mplib's ``pose2exp_coordinate`` this keeps rotations under ~0.3 deg (mplib treats
-        them as none, which moves the end point by up to ~3 mm at the arm's reach).
-        """
-        w = Rotation.from_matrix(T[:3, :3]).as_rotvec()
-        theta = np.linalg.norm(w)
-        W = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
-        if theta < 1e-6:
-            c = 1.0 / 12.0
-        else:
-            c = (1.0 - theta / 2.0 / np.tan(theta / 2.0)) / theta**2
-        v_inv = np.eye(3) - 0.5 * W + c * W @ W
-        return np.concatenate([v_inv @ T[:3, 3], w])
-
-    @staticmethod
-    def _exp(twist: np.ndarray) -> np.ndarray:
-        """The rigid transform exp([v, w]) (closed form)."""
-        v, w = twist[:3], twist[3:]
-        theta = np.linalg.norm(w)
-        W = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
-        if theta < 1e-9:
-            R, V = np.eye(3) + W, np.eye(3) + 0.5 * W
-        else:
-            a = np.sin(theta) / theta
-            b = (1 - np.cos(theta)) / theta**2
-            c = (theta - np.sin(theta)) / theta**3
-            R = np.eye(3) + a * W + b * W @ W
-            V = np.eye(3) + b * W + c * W @ W
-        T = np.eye(4)
-        T[:3, :3] = R
-        T[:3, 3] = V @ v
-        return T
-
-    def _ik_step(self, qpos: np.ndarray, target: np.ndarray, tol: float = 1e-5, iters: int = 30):
-        """Newton steps from ``qpos`` until the TCP (base frame) sits at ``target`` (4x4)."""
-        q = qpos.copy()
-        for i in range(iters + 1):
-            self.model.compute_forward_kinematics(q)
-            current = self.model.get_link_pose(self.ee).to_transformation_matrix().astype(np.float64)
-            error = self._log(target @ np.linalg.inv(current))
-            if np.linalg.norm(error) < tol:
-                return q
-            if i == iters:
-                break
-            self.model.compute_full_jacobian(q)
-            J = self.model.get_link_jacobian(self.ee, local=False)
-            q = q + np.linalg.pinv(J) @ error
-        return q if np.linalg.norm(error) < 10 * tol else None
-
-    def plan_screw(self, target: sapien.Pose, qpos: np.ndarray, time_step: float, step: float = 0.02):
-        """Joint waypoints (k, n_arm) of a screw motion of the TCP to world pose ``target``, or None.
-
-        Waypoints every ``step`` (norm of the exponential coordinates, ~2 cm or ~1 deg) along
-        the screw from the current TCP pose to ``target``, each solved exactly (Newton steps
-        on the spatial Jacobian, starting from the previous waypoint), then time-parametrised.
-        """
-        qpos = np.array(qpos, dtype=np.float64)
-        self.model.compute_forward_kinematics(qpos)
-        start = self.model.get_link_pose(self.ee).to_transformation_matrix().astype(np.float64)
-        goal = (self.base_inv * target).to_transformation_matrix().astype(np.float64)
-        twist = self._log(goal @ np.linalg.inv(start))
-        path = [qpos[: self.n_arm].copy()]
-        n = int(np.ceil(np.linalg.norm(twist) / step))
-        if np.linalg.norm(twist) < 1e-4:
-            return np.array(path)
-        q = qpos
-        for k in range(1, n + 1):
-            q = self._ik_step(q, self._exp(twist * k / n) @ start)
-            if q is None or np.any(q < self.lower - 1e-3) or np.any(q > self.upper + 1e-3):
-                return None
-            path.append(q[: self.n_arm].copy())
-        return self._topp(np.array(path), time_step)
-
-    def _topp(self, path: np.ndarray, time_step: float) -> np.ndarray:
-        """mplib's TOPP: time-optimal parametrisation, sampled every ``time_step`` seconds."""
-        ss = np.linspace(0, 1, len(path))
-        instance = toppra.algorithm.TOPPRA(
-            [
-                toppra.constraint.JointVelocityConstraint(self.vel_limits),
-                toppra.constraint.JointAccelerationConstraint(self.acc_limits),
-            ],
-            toppra.SplineInterpolator(ss, path),
-            parametrizer="ParametrizeConstAccel",
-        )
-        trajectory = instance.compute_trajectory()
-        if trajectory is None:
-            return path
-        samples = np.linspace(0, trajectory.duration, int(trajectory.duration / time_step))
-        if len(samples) == 0:
-            return path[-1:]
-        return np.asarray(trajectory(samples))
 
 
 @dataclass
@@ -284,7 +145,7 @@ class SolutionPolicy:
         noise_seed: with the episode seed, seeds the noise draw.
     """
 
-    TASKS = ("StackCube-v1", "PickCube-v1", "PegInsertionSide-v1", "PlugCharger-v1")
+    TASKS = tuple(SOLUTIONS)
 
     def __init__(self, env, pos_sigma: float, yaw_sigma_deg: float, noise_seed: int = 0):
         self.env = env
@@ -349,10 +210,10 @@ class SolutionPolicy:
         self.failed = None
         self._last_action = None
         self._last_step = None
-        clean = getattr(self, f"_grasp_{self.task.split('-')[0]}")()
+        clean = SOLUTIONS[self.task].grasp(self)
         self.clean_grasp_pose = clean
         self.grasp_pose = self._apply_noise(clean)
-        self._plan = _Plan(phases=getattr(self, f"_phases_{self.task.split('-')[0]}")())
+        self._plan = _Plan(phases=SOLUTIONS[self.task].phases(self))
         self._done = False
 
     @property
@@ -437,133 +298,6 @@ class SolutionPolicy:
         closing = self._target_closing() if target_closing is None else target_closing
         info = compute_grasp_info_by_obb(obb, approaching=DOWN, target_closing=closing, depth=FINGER_LENGTH)
         return self.base.agent.build_grasp_pose(DOWN, info["closing"], info["center"] if center is None else center)
-
-    # ------------------------------------------------------------------ StackCube
-    def _grasp_StackCube(self) -> sapien.Pose:
-        grasp_pose = self._top_down_grasp(get_actor_obb(self.base.cubeA))
-        # the solution's search for a reachable grasp about the tool axis: 0, -0, +90, -90 deg
-        angles = np.repeat(np.arange(0, np.pi * 2 / 3, np.pi / 2), 2)
-        angles[1::2] *= -1
-        for angle in angles:
-            candidate = grasp_pose * sapien.Pose(q=euler2quat(0, 0, angle))
-            if self._screw(candidate) is not None:
-                return candidate
-        return grasp_pose
-
-    def _phases_StackCube(self) -> list[_Phase]:
-        env = self.base
-        grasp = self.grasp_pose
-        lift = {}
-
-        def lift_pose():
-            lift["pose"] = sapien.Pose([0, 0, 0.1]) * self._tcp()
-            return lift["pose"]
-
-        def align_pose():
-            goal = _sp(env.cubeB.pose) * sapien.Pose([0, 0, float(env.cube_half_size[2] * 2)])
-            offset = goal.p - _sp(env.cubeA.pose).p
-            start = lift["pose"] if "pose" in lift else lift_pose()
-            return sapien.Pose(start.p + offset, start.q)
-
-        return [
-            self._move("reach", lambda: grasp * sapien.Pose([0, 0, -0.05])),
-            self._move("grasp", lambda: grasp),
-            self._grip("close", CLOSED),
-            self._move("lift", lift_pose, CLOSED),
-            self._move("stack", align_pose, CLOSED),
-            self._grip("open", OPEN),
-        ]
-
-    # ------------------------------------------------------------------ PickCube
-    def _grasp_PickCube(self) -> sapien.Pose:
-        env = self.base
-        # the solution grasps at the cube's centre (not the obb's surface point)
-        return self._top_down_grasp(get_actor_obb(env.cube), center=_sp(env.cube.pose).p)
-
-    def _phases_PickCube(self) -> list[_Phase]:
-        env = self.base
-        grasp = self.grasp_pose
-        return [
-            self._move("reach", lambda: grasp * sapien.Pose([0, 0, -0.05])),
-            self._move("grasp", lambda: grasp),
-            self._grip("close", CLOSED),
-            self._move("goal", lambda: sapien.Pose(_sp(env.goal_site.pose).p, self._tcp().q), CLOSED),
-        ]
-
-    # ------------------------------------------------------------------ PegInsertionSide
-    def _grasp_PegInsertionSide(self) -> sapien.Pose:
-        env = self.base
-        grasp_pose = self._top_down_grasp(get_actor_obb(env.peg))
-        half_length = env.peg_half_sizes[0, 0].item()
-        return grasp_pose * sapien.Pose([-max(0.05, half_length / 2 + 0.01), 0, 0])
-
-    def _phases_PegInsertionSide(self) -> list[_Phase]:
-        env = self.base
-        grasp = self.grasp_pose
-        half_length = env.peg_half_sizes[0, 0].item()
-        offset = sapien.Pose([-0.01 - half_length, 0, 0])
-        state = {}
-
-        def pre_insert():
-            # align the peg with the hole, from the peg's pose in the hand as it is now
-            goal = _sp(env.goal_pose)
-            state["insert"] = goal * _sp(env.peg.pose).inv() * self._tcp()
-            state["pre_insert"] = state["insert"] * offset
-            return state["pre_insert"]
-
-        def refine():
-            # the solution's correction: where the peg should be / where it is
-            delta = _sp(env.goal_pose) * offset * _sp(env.peg.pose).inv()
-            state["pre_insert"] = delta * state["pre_insert"]
-            return state["pre_insert"]
-
-        def insert():
-            # the solution's final push, insert_pose * Pose([0.05, 0, 0]): the peg 5 cm past the
-            # goal.  Taken from the refined pre-insert pose and along the peg's (= the hole's)
-            # axis: the TCP moves by  goal * [0.05, 0, 0] * (goal * offset)^-1  (see module doc)
-            goal = _sp(env.goal_pose)
-            return goal * sapien.Pose([0.05, 0, 0]) * (goal * offset).inv() * state["pre_insert"]
-
-        return [
-            self._move("reach", lambda: grasp * sapien.Pose([0, 0, -0.05])),
-            self._move("grasp", lambda: grasp),
-            self._grip("close", CLOSED),
-            self._move("pre_insert", pre_insert, CLOSED),
-            *[self._move(f"refine{i}", refine, CLOSED) for i in range(3)],
-            self._move("insert", insert, CLOSED),
-        ]
-
-    # ------------------------------------------------------------------ PlugCharger
-    def _grasp_PlugCharger(self) -> sapien.Pose:
-        env = self.base
-        obb = trimesh.primitives.Box(
-            extents=np.array(env._base_size) * 2,
-            transform=_sp(env.charger_base_pose).to_transformation_matrix(),
-        )
-        target_closing = _sp(env.agent.tcp.pose).to_transformation_matrix()[:3, 1]
-        grasp_pose = self._top_down_grasp(obb, target_closing=target_closing)
-        return grasp_pose * sapien.Pose(q=euler2quat(0, np.deg2rad(15), 0))
-
-    def _phases_PlugCharger(self) -> list[_Phase]:
-        env = self.base
-        grasp = self.grasp_pose
-        state = {}
-
-        def pre_insert():
-            in_hand = _sp(env.charger.pose).inv() * self._tcp()
-            goal = _sp(env.goal_pose)
-            state["pre_insert"] = goal * sapien.Pose([-0.05, 0.0, 0.0]) * in_hand
-            state["insert"] = goal * in_hand
-            return state["pre_insert"]
-
-        return [
-            self._move("reach", lambda: grasp * sapien.Pose([0, 0, -0.05])),
-            self._move("grasp", lambda: grasp),
-            self._grip("close", CLOSED),
-            self._move("pre_insert", pre_insert, CLOSED),
-            self._move("pre_insert_settle", lambda: state["pre_insert"], CLOSED, refine_steps=5),
-            self._move("insert", lambda: state["insert"], CLOSED),
-        ]
 
 
 # ---------------------------------------------------------------------- factories
