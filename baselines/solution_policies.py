@@ -289,6 +289,11 @@ class SolutionPolicy:
     def _grip(self, name, gripper, steps=6) -> _Phase:
         return _Phase(name=name, kind="gripper", gripper=gripper, steps=steps)
 
+    def _close_on(self, grasp: sapien.Pose) -> list[_Phase]:
+        """The phases every solution starts with: above the grasp, down to it, close."""
+        return [self._move("reach", lambda: grasp * sapien.Pose([0, 0, -0.05])), self._move("grasp", lambda: grasp),
+                self._grip("close", CLOSED)]
+
     def _target_closing(self) -> np.ndarray:
         return self.base.agent.tcp.pose.to_transformation_matrix()[0, :3, 1].cpu().numpy()
 

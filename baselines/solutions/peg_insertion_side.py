@@ -44,9 +44,7 @@ def phases(p) -> list:
         return goal * sapien.Pose([0.05, 0, 0]) * (goal * offset).inv() * state["pre_insert"]
 
     return [
-        p._move("reach", lambda: grasp * sapien.Pose([0, 0, -0.05])),
-        p._move("grasp", lambda: grasp),
-        p._grip("close", CLOSED),
+        *p._close_on(grasp),
         p._move("pre_insert", pre_insert, CLOSED),
         *[p._move(f"refine{i}", refine, CLOSED) for i in range(3)],
         p._move("insert", insert, CLOSED),

@@ -19,8 +19,6 @@ def phases(p) -> list:
     env = p.base
     grasp = p.grasp_pose
     return [
-        p._move("reach", lambda: grasp * sapien.Pose([0, 0, -0.05])),
-        p._move("grasp", lambda: grasp),
-        p._grip("close", CLOSED),
+        *p._close_on(grasp),
         p._move("goal", lambda: sapien.Pose(sp(env.goal_site.pose).p, p._tcp().q), CLOSED),
     ]

@@ -35,9 +35,7 @@ def phases(p) -> list:
         return state["pre_insert"]
 
     return [
-        p._move("reach", lambda: grasp * sapien.Pose([0, 0, -0.05])),
-        p._move("grasp", lambda: grasp),
-        p._grip("close", CLOSED),
+        *p._close_on(grasp),
         p._move("pre_insert", pre_insert, CLOSED),
         p._move("pre_insert_settle", lambda: state["pre_insert"], CLOSED, refine_steps=5),
         p._move("insert", lambda: state["insert"], CLOSED),

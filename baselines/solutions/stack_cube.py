@@ -39,9 +39,7 @@ def phases(p) -> list:
         return sapien.Pose(start.p + offset, start.q)
 
     return [
-        p._move("reach", lambda: grasp * sapien.Pose([0, 0, -0.05])),
-        p._move("grasp", lambda: grasp),
-        p._grip("close", CLOSED),
+        *p._close_on(grasp),
         p._move("lift", lift_pose, CLOSED),
         p._move("stack", align_pose, CLOSED),
         p._grip("open", OPEN),
