@@ -1,5 +1,5 @@
 """Any policy's episodes in ManiSkill's own trajectory format, for fitting a grasp prior
-(``ms-graspcorrect-fit-prior``; :func:`ms_graspcorrect.correction.demonstrations.trajectory_grasps`
+(``ms-graspcorrect-fit-prior``; :func:`ms_graspcorrect.correction.trajectory_grasps.trajectory_grasps`
 reads them back)."""
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Seconds per correction, stage by stage, from an evaluation's own rows (this CPU, local compute;
 VLM time, where a VLM answered, is part of ``detection``).
 
-    .venv/bin/python benchmarks/correction_cost.py docs/results/correction_independent/episodes.jsonl
+    .venv/bin/python benchmarks/correction_cost.py docs/results/grasp_decides_round8/episodes.jsonl
 
 Prints, per task, the median of each stage over the "with" episodes whose hook fired: kept grasps
 (the gate's verdict) and re-grasps separately. ``total`` is the correction up to the plan;

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-ROWS = ROOT / "docs" / "results" / "table1_v2_round7"
+ROWS = ROOT / "docs" / "results" / "table1_v2_round8"
 
 
 def _refused(main, argv, capsys, msg: str) -> None:

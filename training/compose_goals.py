@@ -4,7 +4,7 @@
 
 For each pair, :class:`~ms_graspcorrect.goal.GoalComposer` builds o*_t(g) from the noisy frames at
 t(g) and t(g) - W and the reference contacts (the clean pads at t(g), as far apart as once closed:
-:func:`ms_graspcorrect.evaluation.goal.reference_contacts`). Writes one goal file per task,
+:func:`ms_graspcorrect.evaluation.goal.reference_grasp_pads`). Writes one goal file per task,
 ``<out>/<task>_goals.h5`` (attr ``task``; datasets ``seed``, ``goal_composed``, ``ok``), which
 ``PairDataset.load(..., goal="composed", goal_files=[...])`` reads. A pair with no goal (the checks
 refuse it) keeps its current image as the goal and ``ok`` false, so the counts stay aligned.
@@ -23,7 +23,7 @@ from tqdm import tqdm
 
 from ms_graspcorrect.cameras import CameraFrame
 from ms_graspcorrect.goal import GoalComposer, GoalConfig
-from ms_graspcorrect.evaluation.goal import reference_contacts
+from ms_graspcorrect.evaluation.goal import reference_grasp_pads
 
 from .pairs import find_chunks, read_chunk
 
@@ -44,7 +44,7 @@ def compose_chunk(d: dict, composer: GoalComposer, detector=None) -> tuple[np.nd
         target = int(d["target_segmentation_id"][k])
         frame, pre = _frame(d, "noisy", k), _frame(d, "noisy/pre", k)
         if detector is None:
-            contacts = reference_contacts(d["clean/tcp_world"][k].astype(np.float64), d["clean/contacts"][k])
+            contacts = reference_grasp_pads(d["clean/tcp_world"][k].astype(np.float64), d["clean/contacts"][k])
         else:
             contacts = detect_contacts(d, k, detector)[0]
             if contacts is None:  # no detection: no goal (the hook keeps the policy's grasp)

@@ -4,7 +4,7 @@ For a pair, the detector runs on the noisy frame at t(g) - W (the hook's o_t(g)-
 instruction, and the corrected TCP is the one whose pads sit on the detected contacts, keeping
 t(g)'s approach axis (:func:`ms_graspcorrect.goal.goal_tcp_pose`, the hook's
 :class:`~ms_graspcorrect.correction.routes.GeometricRoute`). The pose is returned in the
-robot-base frame, as a*, so that :mod:`.evaluate` scores both routes with one metric.
+robot-base frame, as a*, so that :mod:`.grasp_accuracy` scores both routes with one metric.
 
 A pair whose detection fails keeps its noisy action (what the hook does: it keeps the policy's
 grasp) and is counted.

@@ -48,7 +48,7 @@ class Args:
 def run(argv: list[str] | None = None) -> dict:
     """The command with its result returned (for scripts and tests); ``main`` is the console entry."""
     args = tyro.cli(Args, args=argv)
-    from ms_graspcorrect.training import evaluate as ev
+    from ms_graspcorrect.training import grasp_accuracy as ev
     from ms_graspcorrect.training.data import PairDataset
     from ms_graspcorrect.training.trainer import load_policy
 

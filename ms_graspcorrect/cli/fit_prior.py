@@ -85,7 +85,7 @@ def run(argv: list[str] | None = None) -> dict:
     args = tyro.cli(Args, args=argv)
     _check(args)
     from ms_graspcorrect.baselines.policy_recordings import record_demonstrations
-    from ms_graspcorrect.correction.demonstrations import trajectory_grasps
+    from ms_graspcorrect.correction.trajectory_grasps import trajectory_grasps
     from ms_graspcorrect.correction.grasp_prior import fit_prior, fit_with_outcomes
     from ms_graspcorrect.envs import make_env
 

@@ -37,7 +37,7 @@ class ExecutionConfig:
             some objects 7-80 mm before its jaws close), by more than ``look_again_shift`` (m) or
             ``look_again_turn_deg``; only when both views show the whole object (or its rim).
         max_rise: keep the policy's grasp when the object's top rose more than this (m) between
-            o_t(g)-W and o_t(g) (:func:`.second_look.object_rise`: a jaw on a rim tipped it up,
+            o_t(g)-W and o_t(g) (:func:`.look_again.object_rise`: a jaw on a rim tipped it up,
             and letting go would drop it); ``None``: never.
         descend_steps, settle_steps, close_steps: control steps of the final descent, of holding
             still before closing, and of closing.
@@ -122,7 +122,7 @@ class CorrectionConfig:
             ``full``: ManiSkill's ``get_state_dict``. ``robot``: the joint positions only; o_t(g)-W
             is then rendered with the arm where it was and the objects where they are at t(g).
         pre_frame: how o_t(g)-W is rendered. ``shadow`` (default): in a twin of the env made from
-            its spec and reset with the episode's seed (:mod:`.shadow`), so the real simulator is
+            its spec and reset with the episode's seed (:mod:`.twin_env`), so the real simulator is
             never rewound and a kept grasp is the policy's bit for bit; where there is no twin (no
             spec, num_envs > 1, ``robot`` snapshots, an unseeded reset) it falls back to
             ``restore``: rewind the env to the snapshot, render, and unpack the present state

@@ -1,5 +1,5 @@
 """Executing a corrected grasp: open, back off, hold, re-approach, descend, settle, close (the
-second look between the hold and the re-approach is :mod:`.second_look`).
+second look between the hold and the re-approach is :mod:`.look_again`).
 
 The path is planned as joint targets with batched pytorch-kinematics IK (:mod:`ms_graspcorrect.motion`)
 for the whole batch at once (envs other than ``b`` hold their present pose) and later sent, one a

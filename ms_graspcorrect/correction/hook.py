@@ -19,7 +19,7 @@ policy commands open jaws to close around a movable object seen between them by 
    stable grasp is (``oracle``: the task's reference grasp, for evaluation, unscored);
 4. **goal image** (:class:`~ms_graspcorrect.goal.GoalComposer`) from both frames and the chosen
    contacts, when asked for;
-5. **execution** (:mod:`.execution`): open, back off, hold, look again (:mod:`.second_look`: the
+5. **execution** (:mod:`.execution`): open, back off, hold, look again (:mod:`.look_again`: the
    grasp follows an object that moved since o_t(g)-W), re-approach, close, as joint targets from
    batched IK, sent as actions of the env's control mode over the next steps (the policy's
    actions for that env are ignored until the jaws have closed again), or, with ``blocking``,
@@ -58,8 +58,8 @@ from .proposal import compose_goal, route_proposal
 from .recording import OUTER_RECORDER_MESSAGE, outer_recorder
 from .records import CorrectionRecord, RecordWriter
 from .routes import ActionRoute, is_learned, is_reference, make_route
-from .second_look import follow_object, object_rise
-from .shadow import ShadowScene, frame_steps_back, pre_grasp_frame
+from .look_again import follow_object, object_rise
+from .twin_env import TwinEnv, frame_steps_back, pre_grasp_frame
 from .snapshots import SnapshotRing
 from .stability import ObjectModel
 from .target import grasp_target, task_id
@@ -99,7 +99,7 @@ class GraspCorrect(gym.Wrapper):
         self.ik = PandaIK(device=u.device)
         self.snapshots = SnapshotRing(env, c.snapshot, c.window, max(WIDE_STEPS) if c.whole_view else 0)
         self.snapshot = self.snapshots.kind
-        self.shadow = ShadowScene(env, HAND_CAMERA, self.snapshots.kind)
+        self.twin = TwinEnv(env, HAND_CAMERA, self.snapshots.kind)
         self._episode = -1
         self.writer = RecordWriter(c)
         self._warm = False
@@ -129,7 +129,7 @@ class GraspCorrect(gym.Wrapper):
                 rec.outcome, rec.executed_steps = "interrupted", int(self._queue_pos[b])
                 self._log(rec)
         obs, info = self.env.reset(**kwargs)
-        self.shadow.begin_episode(kwargs)
+        self.twin.begin_episode(kwargs)
         self._episode += 1
         self._reset_buffers()
         if not self._warm:
@@ -260,7 +260,7 @@ class GraspCorrect(gym.Wrapper):
             return None
         # Frames: o_t(g) is the trigger's; o_t(g)-W from the oldest snapshot in the ring.
         rec.pre_frame_steps = self.snapshots.window_steps
-        pre, tcp_pre, rec.pre_frame_from = pre_grasp_frame(self.env, self.snapshots, self.shadow, b, c.pre_frame == "shadow")
+        pre, tcp_pre, rec.pre_frame_from = pre_grasp_frame(self.env, self.snapshots, self.twin, b, c.pre_frame == "shadow")
         rec.images.update(pre_grasp=pre.rgb[0], grasp=frame.rgb[0])
         tcp = u.agent.tcp.pose.to_transformation_matrix()[b].cpu().numpy().astype(np.float64)
         base = u.agent.robot.pose
@@ -347,14 +347,14 @@ class GraspCorrect(gym.Wrapper):
     def _whole_view(self, b: int, rec: CorrectionRecord, model: ObjectModel, target_id: int, tcp: np.ndarray):
         """The object's frame, from earlier frames too where o_t(g)-W cuts the object off (:mod:`.wide_view`)."""
         w, shadow = rec.pre_frame_steps, self.config.pre_frame == "shadow"
-        frame, k = look_back(lambda k: frame_steps_back(self.env, self.snapshots, self.shadow, b, shadow, w + k),
+        frame, k = look_back(lambda k: frame_steps_back(self.env, self.snapshots, self.twin, b, shadow, w + k),
                              target_id, robot_segmentation_ids(self.env), tcp, model, min_pixels=self.config.min_pixels,
                              stability=self.config.stability)
         rec.whole_view_steps = None if k is None else w + k
         return frame
 
     def _look_again(self, b: int) -> None:
-        """The second look once the hand has backed off (:func:`.second_look.follow_object`)."""
+        """The second look once the hand has backed off (:func:`.look_again.follow_object`)."""
         look, rec = self._look[b], self._active[b]
         self._look[b] = None
         t0 = time.perf_counter()
@@ -395,7 +395,7 @@ class GraspCorrect(gym.Wrapper):
     def release(self) -> None:
         """Close what the hook owns (its record writer, its twin env), not the env it wraps."""
         self.writer.close()
-        self.shadow.close()
+        self.twin.close()
 
     def close(self):
         self.release()

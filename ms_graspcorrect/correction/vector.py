@@ -28,14 +28,14 @@ from .config import CorrectionConfig
 from .hook import GraspCorrect
 
 
-class CPUSlot(gym.Wrapper):
+class HookedCPUEnv(gym.Wrapper):
     """One hooked CPU env as a standard (unbatched, numpy) gymnasium env."""
 
     def __init__(self, env: GraspCorrect):
         super().__init__(env)
         u = env.unwrapped
         if u.num_envs != 1:
-            raise ValueError(f"CPUSlot holds one CPU env; this one has num_envs={u.num_envs}")
+            raise ValueError(f"HookedCPUEnv holds one CPU env; this one has num_envs={u.num_envs}")
         self.observation_space = u.single_observation_space
         self.action_space = u.single_action_space
 
@@ -64,10 +64,13 @@ class CPUSlot(gym.Wrapper):
         return common.unbatch(common.to_numpy(self.env.render()))
 
 
-def _hooked_env(task: str, config: CorrectionConfig | None, make_kwargs: dict) -> CPUSlot:
+CPUSlot = HookedCPUEnv  # the name before 2026-12-18
+
+
+def _hooked_env(task: str, config: CorrectionConfig | None, make_kwargs: dict) -> HookedCPUEnv:
     from ms_graspcorrect.envs import make_env
 
-    return CPUSlot(GraspCorrect(make_env(task, **make_kwargs), config))
+    return HookedCPUEnv(GraspCorrect(make_env(task, **make_kwargs), config))
 
 
 def make_vector_env(task: str, num_envs: int, config: CorrectionConfig | None = None, asynchronous: bool = False,

@@ -23,7 +23,7 @@ Conditions:
   with no simulator state restored (``CorrectionConfig(keep_from_grasp_frame=True)``);
 - ``with-restore``: ``with``, o_t(g)-W rendered by rewinding the env's own simulator and putting
   it back (``CorrectionConfig(pre_frame="restore")``, the default before the twin env of
-  :mod:`ms_graspcorrect.correction.shadow`);
+  :mod:`ms_graspcorrect.correction.twin_env`);
 - ``with-minimal``: ``with``, but a grasp the gate rejects always goes to the nearest stable grasp,
   never to the detector's (``CorrectionConfig(correction="minimal")``, the second round's default).
 """

@@ -21,12 +21,13 @@ from __future__ import annotations
 import functools
 import json
 from collections import defaultdict
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from ms_graspcorrect.correction import GraspCorrect
+from ms_graspcorrect.correction import CorrectionConfig, GraspCorrect
 from ms_graspcorrect.envs import MAX_STEPS, episode_steps, make_env
 from ms_graspcorrect.evaluation.conditions import CONDITIONS, GCBC_OVERRIDE_MM, condition_config, hook_for  # noqa: F401
 from ms_graspcorrect.evaluation.distributed import run_jobs
@@ -85,10 +86,9 @@ class EpisodeRunner:
     that no episode pays for a scene's or a renderer's start."""
 
     def __init__(self, policy_dir: str = "results/policies", checkpoint: str | None = None,
-                 control_mode: str = "pd_joint_pos", blocking: bool = False, selector=None, fresh_scene: bool = False,
-                 grasp_prior: str | None = None, hook=None):
+                 control_mode: str = "pd_joint_pos", selector=None, fresh_scene: bool = False, hook=None):
         self.policy_dir, self.checkpoint, self.control_mode, self.hook = policy_dir, checkpoint, control_mode, hook
-        self.blocking, self.selector, self.fresh_scene, self.grasp_prior = blocking, selector, fresh_scene, grasp_prior
+        self.selector, self.fresh_scene = selector, fresh_scene
         self.task, self.env, self.hooks, self.policies = None, None, {}, {}
 
     def run(self, job: tuple) -> dict:
@@ -101,8 +101,7 @@ class EpisodeRunner:
             self.task = task
             self.env = make_env(task, max_episode_steps=episode_steps(task), control_mode=self.control_mode)
         if cond not in self.hooks:
-            self.hooks[cond] = hook_for(self.env, cond, self.checkpoint, blocking=self.blocking, selector=self.selector,
-                                        grasp_prior=self.grasp_prior, base=self.hook)
+            self.hooks[cond] = hook_for(self.env, cond, self.checkpoint, selector=self.selector, base=self.hook)
         if pol not in self.policies:
             self.policies[pol] = load_policy(pol, self.env, task, self.policy_dir)
         return run_episode(self.env, self.hooks[cond], self.policies[pol], seed=1000 * s + i,
@@ -129,7 +128,9 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
              grasp_prior: str | None = None, hook=None) -> list[dict]:
     """Run the jobs not yet on disk (see the module docstring) and return this run's rows;
     ``hook``: the :class:`~ms_graspcorrect.correction.CorrectionConfig` every hooked condition
-    starts from (default: the hook's defaults; it is part of each row's run identity);
+    starts from (default: the hook's defaults; it is part of each row's run identity), which
+    ``blocking`` and ``grasp_prior`` (a prior file or folder) set too, and which is all that
+    travels from here to the hooks;
     ``selector``: a VLM selector for every hook's detector (default: offline); ``fresh_scene``:
     rebuild the scene at every reset (see :func:`run_episode`); ``ray``: run the episodes on Ray
     workers (:func:`~ms_graspcorrect.evaluation.distributed.run_on_ray`'s options, e.g.
@@ -140,11 +141,14 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
     # Every input checked before anything is built or written (:mod:`.checks`).
     check_evaluation(tasks, policies, conditions, seed_sets, episodes, first_seed_set, control_mode, checkpoint,
                      policy_dir, grasp_prior)
+    hook = hook or CorrectionConfig()
+    hook = replace(hook, blocking=blocking or hook.blocking,
+                   grasp_prior=hook.grasp_prior if grasp_prior is None else str(grasp_prior))
     path = out / "episodes.jsonl"
-    mode = "blocking" if blocking else "waiting"
+    mode = "blocking" if hook.blocking else "waiting"
     wanted = jobs(tasks, policies, conditions, seed_sets, episodes, first_seed_set)
     vlm = None if selector is None else selector.name
-    idents = {(t, p, c): job_identity(t, p, c, control_mode, policy_dir, checkpoint, blocking, vlm, grasp_prior, hook)
+    idents = {(t, p, c): job_identity(t, p, c, control_mode, policy_dir, checkpoint, vlm=vlm, base=hook)
               for t in tasks for p in policies for c in conditions}
     if fresh_scene:
         for ident in idents.values():
@@ -160,8 +164,8 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
         remember(out, ident)
     done = {j for j in wanted if hashes[j[:3]] in on_disk.get(j, ())}
     todo = [j for j in wanted if j not in done]
-    settings = dict(policy_dir=policy_dir, checkpoint=checkpoint, control_mode=control_mode, blocking=blocking,
-                    selector=selector, fresh_scene=fresh_scene, grasp_prior=grasp_prior, hook=hook)
+    settings = dict(policy_dir=policy_dir, checkpoint=checkpoint, control_mode=control_mode, selector=selector,
+                    fresh_scene=fresh_scene, hook=hook)
     with open_append(path) as f:
         def write(job: tuple, row: dict) -> None:  # the only writer of episodes.jsonl
             task, pol, cond, s, i = job
@@ -171,7 +175,7 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
         if ray is not None:  # workers may run elsewhere: the folders as this process sees them
             settings.update(policy_dir=str(Path(policy_dir).resolve()),
                             checkpoint=None if checkpoint is None else str(Path(checkpoint).resolve()),
-                            grasp_prior=None if grasp_prior is None else str(Path(grasp_prior).resolve()))
+                            hook=hook if grasp_prior is None else replace(hook, grasp_prior=str(Path(grasp_prior).resolve())))
         run_jobs(todo, functools.partial(EpisodeRunner, **settings), write, ray, progress)
     # Rows of other runs sharing the file (more episodes, other tasks, another identity) stay out;
     # one row per job (two runs that raced on one folder may have written a twin).

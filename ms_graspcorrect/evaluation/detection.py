@@ -22,7 +22,7 @@ from ms_graspcorrect.grasp_moment import finger_pads
 from ms_graspcorrect.jsonl import append_row, group_by, open_append, read_results
 
 
-def reference_contacts(env, seed: int) -> np.ndarray:
+def expert_pad_contacts(env, seed: int) -> np.ndarray:
     """(2, 3) world positions of the finger pads once the clean expert has closed on the object."""
     expert = ScriptedExpert(env)
     env.reset(seed=seed)
@@ -84,7 +84,7 @@ def evaluate(tasks, seeds, out: Path, configs: dict[str, DetectionConfig] | None
             env = make_env(task)
             todo = [s for s in seeds if any((task, s, name) not in done for name in configs)]
             for k, seed in enumerate(tqdm(todo, desc=task, disable=not progress)):
-                ref = reference_contacts(env, seed)
+                ref = expert_pad_contacts(env, seed)
                 view, closing, base = pre_grasp_view(env, seed, noise)
                 for name, config in configs.items():
                     if (task, seed, name) in done:

@@ -4,7 +4,7 @@ For each seed: the noisy expert runs to its grasp moment (the input o_{t(g)}, an
 the true background is rendered there with the robot and the object hidden (used only to score
 the inpainting); the clean expert runs to its grasp moment in the same scene (the ground truth:
 the real hand-camera image at the reference stable grasp) and closes; the reference contacts are
-its pads at t(g), as far apart as once closed (:func:`reference_contacts`), carried along with the
+its pads at t(g), as far apart as once closed (:func:`reference_grasp_pads`), carried along with the
 object where the noisy approach pushed it. The composite is built from the noisy frames and the
 reference contacts.
 """
@@ -89,13 +89,13 @@ def ground_truth_case(env, task: str, seed: int, noise: GraspNoise) -> GoalCase:
     # A bad approach can push the object before t(g); carry the contacts with it, so that they
     # stand on the object where the reference grasp stands on it.
     moved = object_noisy @ np.linalg.inv(object_clean)
-    ref = reference_contacts(clean.tcp_world, closed)
+    ref = reference_grasp_pads(clean.tcp_world, closed)
     contacts = (moved @ np.c_[ref, np.ones(2)].T).T[:, :3]
     return GoalCase(task, seed, noisy, background, clean, contacts, target, robot, closed,
                     float(np.linalg.norm(object_noisy[:3, 3] - object_clean[:3, 3])))
 
 
-def reference_contacts(tcp_world: np.ndarray, closed_pads: np.ndarray) -> np.ndarray:
+def reference_grasp_pads(tcp_world: np.ndarray, closed_pads: np.ndarray) -> np.ndarray:
     """The pads of the reference grasp in the ground-truth image: at the TCP of t(g), as far apart
     as they end up once closed.
 

@@ -301,7 +301,7 @@ def test_a_cup_tipped_up_by_a_jaw_is_seen_to_rise():
     from mani_skill.utils.structs.pose import Pose
 
     from ms_graspcorrect.cameras import capture
-    from ms_graspcorrect.correction.second_look import object_rise
+    from ms_graspcorrect.correction.look_again import object_rise
     from ms_graspcorrect.detection.geometry import ObjectView
 
     env = make_env("StackCups-v2", obs_mode="state")
@@ -353,13 +353,13 @@ def test_a_kept_grasp_leaves_the_episode_exactly_as_the_policy_alone():
 
 
 def test_the_shadow_renders_the_restored_frame_without_touching_the_env(state_env):
-    from ms_graspcorrect.correction.shadow import ShadowScene, pre_grasp_frame
+    from ms_graspcorrect.correction.twin_env import TwinEnv, pre_grasp_frame
     from ms_graspcorrect.correction.snapshots import SnapshotRing
     from ms_graspcorrect.grasp_moment import HAND_CAMERA
 
     env = state_env("StackCups-v2")
     ring = SnapshotRing(env, "physx", 10)
-    shadow = ShadowScene(env, HAND_CAMERA, ring.kind)
+    shadow = TwinEnv(env, HAND_CAMERA, ring.kind)
     expert = ScriptedExpert(env, noise=GraspNoise.none())
     env.reset(seed=4)
     shadow.begin_episode(dict(seed=4))

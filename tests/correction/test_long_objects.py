@@ -111,7 +111,7 @@ def test_the_second_look_follows_a_ring_it_sees_only_in_part():
     """The grasp was chosen on a whole view of a square ring; at the second look a finger hides
     a wall (a third of the mask cut off) and the ring has moved 8 mm and turned 5 deg: what is seen
     is registered onto the whole view (2-D ICP) and gives that move, to 1 mm and 1 deg."""
-    from ms_graspcorrect.correction.second_look import moved_with, registered_motion
+    from ms_graspcorrect.correction.look_again import moved_with, registered_motion
 
     ring = dict(length=0.055, width=0.055, height=0.02, hole=0.029)
     before = ObjectFrame.from_model(model_of(**ring))

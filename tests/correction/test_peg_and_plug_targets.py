@@ -24,7 +24,7 @@ from ms_graspcorrect.baselines.solution_policies import SolutionPolicy
 from ms_graspcorrect.tasks.stock import grasp_spec, target_segmentation_id
 from ms_graspcorrect.cameras import capture
 from ms_graspcorrect.baselines.policy_recordings import record_demonstrations
-from ms_graspcorrect.correction.demonstrations import trajectory_grasps
+from ms_graspcorrect.correction.trajectory_grasps import trajectory_grasps
 from ms_graspcorrect.correction.grasp_choice import choose_grasp
 from ms_graspcorrect.correction.grasp_prior import fit_prior
 from ms_graspcorrect.correction.stability import ObjectModel

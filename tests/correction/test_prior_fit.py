@@ -6,7 +6,7 @@ import json
 
 from ms_graspcorrect.cli import fit_prior as cli
 from ms_graspcorrect.correction.grasp_prior import GraspPrior, ObjectFrame, grasp_features, packaged_prior, resolve_prior
-from ms_graspcorrect.correction.demonstrations import trajectory_grasps
+from ms_graspcorrect.correction.trajectory_grasps import trajectory_grasps
 from ms_graspcorrect.envs import make_env
 from ms_graspcorrect.tasks import TASK_IDS
 from ms_graspcorrect.envs import STOCK_TASK_IDS

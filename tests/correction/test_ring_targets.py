@@ -17,7 +17,7 @@ from ms_graspcorrect.baselines.policies import load_policy
 from ms_graspcorrect.tasks.stock import grasp_spec
 from ms_graspcorrect.correction import GraspCorrect
 from ms_graspcorrect.baselines.policy_recordings import record_demonstrations
-from ms_graspcorrect.correction.demonstrations import trajectory_grasps
+from ms_graspcorrect.correction.trajectory_grasps import trajectory_grasps
 from ms_graspcorrect.correction.grasp_prior import fit_prior, folded_centre
 from ms_graspcorrect.correction.object_frame import outline_solidity
 from ms_graspcorrect.correction.stability import ObjectModel

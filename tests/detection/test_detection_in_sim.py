@@ -7,13 +7,13 @@ import pytest
 
 from ms_graspcorrect.baselines import GraspNoise
 from ms_graspcorrect.detection.detector import DetectionConfig, GraspDetector
-from ms_graspcorrect.evaluation.detection import contact_errors, evaluate, pre_grasp_view, reference_contacts
+from ms_graspcorrect.evaluation.detection import contact_errors, evaluate, pre_grasp_view, expert_pad_contacts
 
 
 @pytest.mark.parametrize("task", ["StackBlocks-v1", "StackCups-v1"])
 def test_offline_contacts_land_on_the_target_near_the_reference(task, state_env):
     env = state_env(task)
-    ref = reference_contacts(env, seed=1)
+    ref = expert_pad_contacts(env, seed=1)
     assert 0.01 < np.linalg.norm(ref[0] - ref[1]) < 0.08  # the pads closed on the object
     view, closing, base = pre_grasp_view(env, 1, GraspNoise())
     assert view.mask.sum() > 50

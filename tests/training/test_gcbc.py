@@ -14,7 +14,7 @@ import torch
 from ms_graspcorrect.gcbc import geometry
 from ms_graspcorrect.gcbc.config import from_dict, to_dict
 from ms_graspcorrect.training.data import PairDataset
-from ms_graspcorrect.training.evaluate import evaluate
+from ms_graspcorrect.training.grasp_accuracy import evaluate
 from ms_graspcorrect.training.trainer import load_policy, read_checkpoint, save_checkpoint, train
 from ms_graspcorrect.gcbc.config import replace
 from ms_graspcorrect.gcbc.model import GCBCModel, NoiseSchedule

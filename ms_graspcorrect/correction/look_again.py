@@ -1,0 +1,152 @@
+"""The second look: once the hand has backed off, see the object again and follow it if it moved.
+
+The corrected grasp is chosen on o_t(g)-W, but a policy's own approach can push the object before
+its jaws close (7-80 mm on StackCups-v1's development seeds), and a finger pressed on a rim tilts
+it. With the hand backed off and held open (``CorrectionConfig.release_steps``), the hand camera
+renders the object again; when both views show the whole object (or its rim), the object's move
+between its two frames (:class:`~.grasp_prior.ObjectFrame`: the centre's shift and, for a
+non-round object, the smallest turn its symmetry allows) carries the corrected grasp along, and
+the rest of the re-grasp is planned again from where the hand is. When the grasp was chosen on a
+whole frame but the hand's view now sees a part of the object (a finger over a ring's wall), what
+it sees is registered onto the whole frame's points (2-D ICP, :func:`registered_motion`) instead.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ms_graspcorrect.cameras import capture
+from ms_graspcorrect.detection.geometry import ObjectView
+from ms_graspcorrect.grasp_moment import HAND_CAMERA, robot_segmentation_ids
+
+from .execution import plan_regrasp
+from .grasp_prior import ObjectFrame
+from .stability import ObjectModel
+
+
+def follow_object(env, ik, config, b: int, look: dict):
+    """(record, plan or ``None``, corrected pose or ``None``) for env ``b``: the record says whether
+    the object was seen, how far it moved (``shift_mm``, ``turn_deg``) and whether the grasp
+    followed it; the plan (T, 8) replaces the rest of the correction's when it did.
+
+    ``look``: what the correction knew: the object's ``frame`` (on o_t(g)-W, or an earlier frame
+    that saw it whole: :mod:`.wide_view`) and whether that frame was ``whole``, the ``corrected`` pose, the policy's ``tcp``, the ``target_id`` and the ``grip``
+    (opening and closing commands)."""
+    c = config
+    frame = capture(env, [HAND_CAMERA])[HAND_CAMERA][b]
+    mask = frame.segmentation[0] == look["target_id"]
+    rec = dict(seen=bool(mask.sum() >= c.min_pixels), followed=False)
+    if not rec["seen"]:
+        return rec, None, None
+    model = ObjectModel.before_grasp(ObjectView.from_frame(frame, mask), frame.segmentation[0],
+                                     robot_segmentation_ids(env), look["tcp"], c.stability)
+    before, now = look["frame"], ObjectFrame.from_model(model)
+    whole = (model.complete or now.measurable) and (look["whole"] or before.measurable)
+    if whole:
+        shift, turn = object_motion(before, now)
+    else:  # a part of it seen now: register what is seen onto the object as it was seen whole
+        moved = registered_motion(before, model) if (look["whole"] or before.measurable) else None
+        if moved is None:
+            return rec, None, None
+        (shift, turn), whole = moved, True
+        rec["registered"] = True
+    distance = float(np.linalg.norm(shift))
+    rec.update(shift_mm=round(distance * 1000, 2), turn_deg=round(turn, 2))
+    moved = distance > c.look_again_shift or abs(turn) > c.look_again_turn_deg
+    if not (whole and moved and distance <= c.max_shift):
+        return rec, None, None
+    corrected = moved_with(look["corrected"], before.center, shift, turn)
+    try:
+        plan, _ = plan_regrasp(env, ik, b, look["tcp"], corrected, *look["grip"], c.back_off, c.descend_steps,
+                               c.settle_steps, c.close_steps, retreat=False)
+    except ValueError as e:  # unreachable where the object went: carry on as planned
+        rec["error"] = str(e)
+        return rec, None, None
+    rec["followed"] = True
+    return rec, plan, corrected
+
+
+def register_2d(src: np.ndarray, dst: np.ndarray, iterations: int = 30, inlier: float = 0.004):
+    """Rigid 2-D ICP: (R (2, 2), t (2,), rms, inlier share) with ``R @ src + t`` onto ``dst``
+    (nearest neighbours with SciPy's cKDTree, Kabsch on the pairs within ``inlier`` m)."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(dst)
+    r, t = np.eye(2), np.zeros(2)
+    for _ in range(iterations):
+        moved = src @ r.T + t
+        d, j = tree.query(moved)
+        keep = d <= max(inlier, float(np.percentile(d, 80)))
+        a, b = src[keep], dst[j[keep]]
+        ca, cb = a.mean(0), b.mean(0)
+        u, _, vt = np.linalg.svd((a - ca).T @ (b - cb))
+        rot = (u @ vt).T
+        if np.linalg.det(rot) < 0:
+            vt[-1] *= -1
+            rot = (u @ vt).T
+        r, t = rot, cb - rot @ ca
+    d, _ = tree.query(src @ r.T + t)
+    return r, t, float(np.sqrt(np.mean(d ** 2))), float(np.mean(d <= inlier))
+
+
+def registered_motion(before, model: ObjectModel, max_rms: float = 0.0025,
+                      min_inliers: float = 0.85) -> tuple[np.ndarray, float] | None:
+    """The object's move (shift of ``before.center`` (2,), turn deg) from its whole frame
+    ``before`` (:class:`~.object_frame.ObjectFrame`, with its points) to a view ``model`` that
+    sees a part of it: what is seen now, registered onto the points seen then (2-D ICP); ``None``
+    when it does not fit (rms over ``max_rms`` or under ``min_inliers`` of the points within 4 mm).
+    A ring's near wall hidden by a finger at the second look left 10 of 15 re-grasps on
+    InsertPeg-v2's development seeds following nothing, where the ring had moved 6-12 mm."""
+    if before.points is None or len(model.points) < 20:
+        return None
+    # now -> then, inverted: then -> now, ``p -> r p + t``
+    r, t, rms, share = register_2d(model.points[:, :2].astype(np.float64), np.asarray(before.points, dtype=np.float64))
+    if rms > max_rms or share < min_inliers:
+        return None
+    r_inv, t_inv = r.T, -r.T @ t
+    c = np.asarray(before.center, dtype=np.float64)
+    shift = r_inv @ c + t_inv - c
+    return shift, float(np.degrees(np.arctan2(r_inv[1, 0], r_inv[0, 0])))
+
+
+def object_top(view: ObjectView, min_pixels: int = 12) -> float | None:
+    """Height (m) of the object's top in one view: the 98th percentile of its back-projected
+    pixels' z, or ``None`` under ``min_pixels`` of them."""
+    ys, xs = np.nonzero(view.mask & (view.depth > 0))
+    if len(xs) < min_pixels:
+        return None
+    return float(np.percentile(view.backproject(np.stack([xs, ys], -1), view.depth[ys, xs])[:, 2], 98))
+
+
+def object_rise(before: ObjectView, after: ObjectView) -> float | None:
+    """How far the object's top rose from ``before`` (o_t(g)-W) to ``after`` (o_t(g)): a jaw that
+    came down on a cup's rim tips the cup up before the jaws close, and opening the hand then lets
+    it fall over (StackCups-v2: 7 of 7 successes the hook broke). ``None`` when either view has
+    too little of it."""
+    top0, top1 = object_top(before), object_top(after)
+    return None if top0 is None or top1 is None else top1 - top0
+
+
+def object_motion(before, after) -> tuple[np.ndarray, float]:
+    """The object's move in the horizontal plane between two of its frames
+    (:class:`~.grasp_prior.ObjectFrame`): (translation of its centre (2,), turn in deg about the
+    vertical, the smallest its symmetry allows; 0 for a round object)."""
+    shift = np.asarray(after.center, dtype=np.float64) - np.asarray(before.center, dtype=np.float64)
+    if before.period_deg is None or after.period_deg is None:
+        return shift, 0.0
+    period = 360.0 if (before.polarity and after.polarity) else min(before.period_deg, after.period_deg)
+    turn = np.degrees(np.arctan2(after.major[1], after.major[0]) - np.arctan2(before.major[1], before.major[0]))
+    return shift, float(np.mod(turn + period / 2, period) - period / 2)
+
+
+def moved_with(pose: np.ndarray, before_center: np.ndarray, shift: np.ndarray, turn_deg_: float) -> np.ndarray:
+    """``pose`` (4, 4) carried along with an object that turned by ``turn_deg_`` about the vertical
+    through ``before_center`` and then shifted by ``shift`` (xy)."""
+    a = np.radians(turn_deg_)
+    rz = np.eye(4)
+    rz[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+    move = np.eye(4)
+    move[:2, 3] = np.asarray(before_center) + np.asarray(shift)
+    back = np.eye(4)
+    back[:2, 3] = -np.asarray(before_center)
+    return move @ rz @ back @ pose
