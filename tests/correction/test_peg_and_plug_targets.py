@@ -43,7 +43,9 @@ def _grasp_moment(env, policy, seed: int, turned: bool):
     policy.reset(seed)
     if turned:  # the same grasp, the hand turned half a turn about the approach
         policy.grasp_pose = policy.grasp_pose * sapien.Pose(q=[0.0, 0.0, 0.0, 1.0])
-        policy._plan = type(policy._plan)(phases=getattr(policy, f"_phases_{policy.task.split('-')[0]}")())
+        from ms_graspcorrect.baselines.solutions import TASKS
+
+        policy._plan = type(policy._plan)(phases=TASKS[policy.task].phases(policy))
     states = []
     for _ in range(200):
         a = policy.act(None)
