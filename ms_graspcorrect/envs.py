@@ -9,9 +9,7 @@ from pathlib import Path
 import gymnasium as gym
 
 from ms_graspcorrect.tasks import TASK_IDS, V2_TASK_IDS
-
-#: Stock ManiSkill tasks the experts (and later the hook) support.
-STOCK_TASK_IDS = ("StackCube-v1", "PegInsertionSide-v1", "PickCube-v1", "PlugCharger-v1")
+from ms_graspcorrect.tasks.stock import STOCK_TASK_IDS  # noqa: F401 (its home is the stock tasks' facts)
 #: Control steps an episode runs at least (a single-grasp expert plan takes 90-250).
 MAX_STEPS = 300
 

@@ -178,6 +178,15 @@ STOCK_SPECS = {
     "PickCube-v1": PickCubeSpec,
     "PlugCharger-v1": PlugChargerSpec,
 }
+#: The stock ManiSkill tasks the experts, the solution policies and the hook support, in the evaluation's order.
+STOCK_TASK_IDS = tuple(STOCK_SPECS)
+#: Stock tasks have no instruction: the one the hook's detection stage gets for each.
+STOCK_DESCRIPTIONS = {
+    "StackCube-v1": "stack the red cube on top of the green cube",
+    "PickCube-v1": "pick up the cube and move it to the goal position",
+    "PegInsertionSide-v1": "pick up the peg and insert it into the hole in the box",
+    "PlugCharger-v1": "pick up the charger and plug it into the receptacle",
+}
 
 
 def grasp_spec(env) -> GraspSpec:

@@ -226,7 +226,7 @@ def generate(task: str, out: Path, seeds: Sequence[int], noise=None, noise_seed:
     stops after that many new seeds (for tests of interruption). ``env``: an env of ``task`` to
     reuse (made with :func:`ms_graspcorrect.envs.make_env`; it is left open), else one is made and
     closed. ``ray``: generate the chunks on Ray workers
-    (:func:`~ms_graspcorrect.evaluation.distributed.run_on_ray`'s options), this process still the
+    (:func:`~ms_graspcorrect.distributed.run_on_ray`'s options), this process still the
     only one that writes them. Returns what this call did.
     """
     from tqdm import tqdm
@@ -261,7 +261,7 @@ def generate(task: str, out: Path, seeds: Sequence[int], noise=None, noise_seed:
         stats.chunks += 1
 
     if ray is not None:
-        from ms_graspcorrect.evaluation.distributed import run_on_ray
+        from ms_graspcorrect.distributed import run_on_ray
 
         run_on_ray(blocks, functools.partial(PairRunner, noise, noise_seed), write, progress=progress,
                    cell=lambda job: job[0], unit=f"{task} chunks", **ray)

@@ -16,7 +16,7 @@ class RayOptions:
     """How many Ray workers (implies --ray; default: the CPUs Ray offers)."""
 
     def ray_options(self) -> dict | None:
-        """:func:`~ms_graspcorrect.evaluation.distributed.run_on_ray`'s options, or None (serial)."""
+        """:func:`~ms_graspcorrect.distributed.run_on_ray`'s options, or None (serial)."""
         if not (self.ray or self.ray_address or self.ray_workers):
             return None
         return dict(address=self.ray_address, workers=self.ray_workers)

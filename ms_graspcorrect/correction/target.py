@@ -8,12 +8,7 @@ one from :data:`STOCK_DESCRIPTIONS` (or "pick up the <actor name>"). No object p
 
 from __future__ import annotations
 
-STOCK_DESCRIPTIONS = {
-    "StackCube-v1": "stack the red cube on top of the green cube",
-    "PickCube-v1": "pick up the cube and move it to the goal position",
-    "PegInsertionSide-v1": "pick up the peg and insert it into the hole in the box",
-    "PlugCharger-v1": "pick up the charger and plug it into the receptacle",
-}
+from ms_graspcorrect.tasks.stock import STOCK_DESCRIPTIONS  # noqa: F401 (re-exported)
 
 
 def task_id(u) -> str:

@@ -30,7 +30,7 @@ import torch
 from ms_graspcorrect.correction import CorrectionConfig, GraspCorrect
 from ms_graspcorrect.envs import MAX_STEPS, episode_steps, make_env
 from ms_graspcorrect.evaluation.conditions import CONDITIONS, GCBC_OVERRIDE_MM, condition_config, hook_for  # noqa: F401
-from ms_graspcorrect.evaluation.distributed import run_jobs
+from ms_graspcorrect.distributed import run_jobs
 from ms_graspcorrect.jsonl import append_row, open_append, read_results
 
 def run_episode(env, hook: GraspCorrect | None, policy, seed: int, max_steps: int = MAX_STEPS,
@@ -133,7 +133,7 @@ def evaluate(tasks, policies, conditions, out: Path, seed_sets: int = 3, episode
     travels from here to the hooks;
     ``selector``: a VLM selector for every hook's detector (default: offline); ``fresh_scene``:
     rebuild the scene at every reset (see :func:`run_episode`); ``ray``: run the episodes on Ray
-    workers (:func:`~ms_graspcorrect.evaluation.distributed.run_on_ray`'s options, e.g.
+    workers (:func:`~ms_graspcorrect.distributed.run_on_ray`'s options, e.g.
     ``{"address": None, "workers": 2}``), this process still the only one that writes rows."""
     from ms_graspcorrect.evaluation.checks import check_evaluation
     from ms_graspcorrect.evaluation.identity import check_resume, identity_hash, job_identity, remember

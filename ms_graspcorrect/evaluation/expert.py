@@ -17,7 +17,7 @@ import numpy as np
 
 from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
 from ms_graspcorrect.envs import make_env
-from ms_graspcorrect.evaluation.distributed import run_jobs
+from ms_graspcorrect.distributed import run_jobs
 from ms_graspcorrect.jsonl import append_row, open_append, read_results
 
 
@@ -74,7 +74,7 @@ def run(jobs_: Sequence[Job], out_dir: Path, progress: bool = True, fresh_scene:
     ``fresh_scene``: rebuild the scene before each episode, so that its outcome does not depend
     on the episodes run before it in the same process (PhysX keeps state across resets). Rows
     record it, and a folder holds rows of one kind only. ``ray``: run the episodes on Ray workers
-    (:func:`~ms_graspcorrect.evaluation.distributed.run_on_ray`'s options), this process still the
+    (:func:`~ms_graspcorrect.distributed.run_on_ray`'s options), this process still the
     only one that writes rows.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
