@@ -262,6 +262,21 @@ def _step(net, opt, sched, ema, ddpm, win: Windows, stats: dict, arm: int, cfg: 
     return loss
 
 
+def training_parts(cfg: DPConfig, obs_dim: int, act_dim: int):
+    """(net, optimiser, LR schedule, EMA, DDPM scheduler, generator) as :func:`train` starts them,
+    seeded with ``cfg.seed`` (``benchmarks/dp_train_speed.py`` times steps with the same)."""
+    from diffusers.optimization import get_scheduler
+    from diffusers.training_utils import EMAModel
+
+    torch.manual_seed(cfg.seed)
+    net = ConditionalUnet1D(act_dim, cfg.obs_horizon * obs_dim, cfg.down_dims)
+    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    sched = get_scheduler("cosine", opt, num_warmup_steps=cfg.warmup, num_training_steps=cfg.steps)
+    ema = EMAModel(net.parameters(), use_ema_warmup=True, power=cfg.ema_power)
+    ddpm, _ = _schedulers(cfg)
+    return net, opt, sched, ema, ddpm, torch.Generator().manual_seed(cfg.seed)
+
+
 def train(demos: str | Path, out: str | Path, cfg: DPConfig = DPConfig(), resume: bool = False, save_every: int = 1000,
           until: int | None = None, progress: bool = True, curve_every: int = 0) -> dict | None:
     """Fit on all but a held-out ``cfg.holdout`` of the trajectories; write ``dp.pt`` (every
@@ -275,9 +290,6 @@ def train(demos: str | Path, out: str | Path, cfg: DPConfig = DPConfig(), resume
     and the EMA weights alone are kept as ``ema_<step>.pt`` (to measure success along the way).
     A signal stops the loop after its step, with the checkpoint written, and raises
     :class:`~ms_graspcorrect.interrupts.TrainingInterrupted`."""
-    from diffusers.optimization import get_scheduler
-    from diffusers.training_utils import EMAModel
-
     from ms_graspcorrect.run_identity import describe, differences, file_digest
 
     out = Path(out)
@@ -300,13 +312,7 @@ def train(demos: str | Path, out: str | Path, cfg: DPConfig = DPConfig(), resume
     obs_dim, act_dim = data["obs"][0].shape[1], data["actions"][0].shape[1]
     win = Windows(raw["obs"], raw["actions"], cfg)
     stats = _stats(win, arm, cfg.binary_gripper)
-    torch.manual_seed(cfg.seed)
-    net = ConditionalUnet1D(act_dim, cfg.obs_horizon * obs_dim, cfg.down_dims)
-    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    sched = get_scheduler("cosine", opt, num_warmup_steps=cfg.warmup, num_training_steps=cfg.steps)
-    ema = EMAModel(net.parameters(), use_ema_warmup=True, power=cfg.ema_power)
-    ddpm, _ = _schedulers(cfg)
-    g = torch.Generator().manual_seed(cfg.seed)
+    net, opt, sched, ema, ddpm, g = training_parts(cfg, obs_dim, act_dim)
     ck_path, step = out / "dp.pt", 0
     ident = dict(config={k: v for k, v in asdict(cfg).items() if k != "steps"}, demos=file_digest(Path(demos)))
     if ck_path.is_file():
@@ -323,20 +329,23 @@ def train(demos: str | Path, out: str | Path, cfg: DPConfig = DPConfig(), resume
         g.set_state(ck["rng"])
         step = ck["step"]
 
-    def save(step: int) -> None:
+    # What a policy loads (DiffusionPolicy.load): the EMA weights and these.
+    policy_meta = dict(config=asdict(cfg), stats=stats, obs_dim=obs_dim, act_dim=act_dim, env_id=data["env_id"],
+                       control_mode=data["control_mode"], arm_dims=arm)
+
+    def ema_net() -> ConditionalUnet1D:
         shadow = ConditionalUnet1D(act_dim, cfg.obs_horizon * obs_dim, cfg.down_dims)
         ema.copy_to(shadow.parameters())
-        save_checkpoint(dict(weights=net.state_dict(), ema=shadow.state_dict(), optimizer=opt.state_dict(),
+        return shadow
+
+    def save(step: int) -> None:
+        save_checkpoint(dict(weights=net.state_dict(), ema=ema_net().state_dict(), optimizer=opt.state_dict(),
                              lr_schedule=sched.state_dict(), ema_state=ema.state_dict(), rng=g.get_state(), step=step,
-                             config=asdict(cfg), identity=ident, stats=stats, obs_dim=obs_dim, act_dim=act_dim,
-                             env_id=data["env_id"], control_mode=data["control_mode"], arm_dims=arm, demos=str(demos),
-                             fit=fit, held_out=test), ck_path)
+                             identity=ident, demos=str(demos), fit=fit, held_out=test, **policy_meta), ck_path)
 
     def curve(step: int) -> None:
-        shadow = ConditionalUnet1D(act_dim, cfg.obs_horizon * obs_dim, cfg.down_dims)
-        ema.copy_to(shadow.parameters())
-        ck = dict(config=asdict(cfg), stats=stats, obs_dim=obs_dim, act_dim=act_dim, env_id=data["env_id"],
-                  control_mode=data["control_mode"], arm_dims=arm, step=step, ema=shadow.state_dict())
+        shadow = ema_net()
+        ck = dict(step=step, ema=shadow.state_dict(), **policy_meta)
         save_checkpoint(ck, out / f"ema_{step:06d}.pt")
         policy = DiffusionPolicy(shadow, ck)
         row = dict(step=step, windows_seen=step * cfg.batch, loss=round(loss.item(), 5),

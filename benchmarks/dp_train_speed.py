@@ -16,18 +16,10 @@ from ms_graspcorrect.baselines import diffusion_policy as dp
 
 
 def seconds_per_step(data: dict, batch: int, steps: int, warmup: int = 3) -> float:
-    from diffusers.optimization import get_scheduler
-    from diffusers.training_utils import EMAModel
-
-    cfg = replace(dp.DPConfig(), batch=batch, lr=1e-4)
+    cfg = replace(dp.DPConfig(), batch=batch, lr=1e-4, steps=30000)
     win = dp.Windows(data["obs"], data["actions"], cfg)
     stats = dp._stats(win, 0, False)
-    net = dp.ConditionalUnet1D(data["actions"][0].shape[1], cfg.obs_horizon * data["obs"][0].shape[1], cfg.down_dims)
-    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    sched = get_scheduler("cosine", opt, num_warmup_steps=cfg.warmup, num_training_steps=30000)
-    ema = EMAModel(net.parameters(), use_ema_warmup=True, power=cfg.ema_power)
-    ddpm, _ = dp._schedulers(cfg)
-    g = torch.Generator().manual_seed(0)
+    net, opt, sched, ema, ddpm, g = dp.training_parts(cfg, data["obs"][0].shape[1], data["actions"][0].shape[1])
     for _ in range(warmup):
         dp._step(net, opt, sched, ema, ddpm, win, stats, 0, cfg, g)
     t0 = time.perf_counter()

@@ -65,7 +65,7 @@ def test_the_gcbc_conditions_set_the_route_the_prior_and_the_override(tmp_path):
 
     ckpt = tmp_path / "gcbc.pt"
     ckpt.write_bytes(b"")
-    cfgs = {c: condition_config(c, str(ckpt))[0] for c in ("with-gcbc", "with-gcbc-no-prior", "with-gcbc-override")}
+    cfgs = {c: condition_config(c, str(ckpt)) for c in ("with-gcbc", "with-gcbc-no-prior", "with-gcbc-override")}
     assert all(c.route == "gcbc" and c.checkpoint == str(ckpt) for c in cfgs.values())
     assert cfgs["with-gcbc"].gcbc_override_mm is None and cfgs["with-gcbc-no-prior"].grasp_prior is None
     assert cfgs["with-gcbc-override"].gcbc_override_mm == GCBC_OVERRIDE_MM

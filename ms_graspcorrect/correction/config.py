@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import MISSING, dataclass, field, fields, replace
 
 from ms_graspcorrect.cameras import PRE_GRASP_WINDOW
 from ms_graspcorrect.detection.detector import DetectionConfig
@@ -13,8 +13,6 @@ from .stability import StabilityConfig
 from .trigger import TriggerConfig
 
 SNAPSHOTS = ("physx", "full", "robot")
-#: The sub-configs of :class:`CorrectionConfig`'s tree.
-SUBCONFIGS = ("trigger", "choice", "stability", "detection", "goal", "execution")
 CORRECTIONS = ("gated", "minimal", "proposal")
 
 
@@ -199,6 +197,8 @@ class CorrectionConfig:
             raise ValueError(f"fitness_margin must be between 0 and 1; got {self.choice.fitness_margin}")
 
 
+#: The sub-configs of :class:`CorrectionConfig`'s tree (its fields with a config as default).
+SUBCONFIGS = tuple(f.name for f in fields(CorrectionConfig) if f.default_factory is not MISSING)
 #: The flat keywords of earlier versions and the sub-config each now lives in.
 FLAT = {**dict.fromkeys(("close_below", "open_above", "min_pixels"), "trigger"), "fitness_margin": "choice",
         **dict.fromkeys(("max_shift", "max_turn_deg", "min_shift", "min_turn_deg", "back_off", "release_steps",

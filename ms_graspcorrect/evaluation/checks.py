@@ -62,11 +62,11 @@ def check_evaluation(tasks, policies, conditions, seed_sets: int, episodes: int,
         check_task(task)
     gcbc = False
     for cond in conditions:
-        spec = condition_config(cond, checkpoint)  # an unknown condition is named here
-        if spec is not None:
-            gcbc |= spec[0].route == "gcbc"
+        cfg = condition_config(cond, checkpoint)  # an unknown condition is named here
+        if cfg is not None:
+            gcbc |= cfg.route == "gcbc"
             for task in tasks:
-                resolve_prior(spec[0].grasp_prior if grasp_prior is None else str(grasp_prior), task)
+                resolve_prior(cfg.grasp_prior if grasp_prior is None else str(grasp_prior), task)
     if gcbc:
         check_checkpoint(checkpoint)
     for task in tasks:

@@ -42,9 +42,9 @@ GCBC_OVERRIDE_MM = 10.0  # with-gcbc-override's bound (docs/gcbc.md)
 
 def condition_config(condition: str, checkpoint: str | None = None, log_dir: str | None = None,
                      blocking: bool = False, grasp_prior: str | None = None,
-                     base: CorrectionConfig | None = None) -> tuple[CorrectionConfig, object] | None:
-    """The hook's settings for a condition: (its config, the detection ablation's config or
-    ``None``; the config holds it too), or ``None`` for ``without``. ``grasp_prior``: a prior file
+                     base: CorrectionConfig | None = None) -> CorrectionConfig | None:
+    """The hook's settings for a condition (a detection ablation's among them, in ``detection``),
+    or ``None`` for ``without``. ``grasp_prior``: a prior file
     or a folder of ``<task>.json`` priors in place of the packaged ones (the ``*-no-prior``
     conditions use none). ``base``: the config every condition starts from (default:
     ``CorrectionConfig()``; the CLI's ``--hook.*`` flags)."""
@@ -61,17 +61,17 @@ def condition_config(condition: str, checkpoint: str | None = None, log_dir: str
                 "with-policy-depth": dict(grasp_depth="policy"),
                 "with-grasp-frame-gate": dict(keep_from_grasp_frame=True), "with-restore": dict(pre_frame="restore")}
     if condition in variants:
-        return replace(cfg, **variants[condition]), None
+        return replace(cfg, **variants[condition])
     if condition in ("with-gcbc", "with-gcbc-no-prior", "with-gcbc-override"):
         # Without --checkpoint: the shipped one (the hook's route="gcbc" default, docs/gcbc.md).
         if checkpoint is not None and not Path(checkpoint).is_file():
             raise FileNotFoundError(f"--checkpoint {checkpoint}: GCBC checkpoint not found")
         cfg = replace(cfg, route="gcbc", checkpoint=None if checkpoint is None else str(checkpoint))
         more = {"with-gcbc-no-prior": dict(grasp_prior=None), "with-gcbc-override": dict(gcbc_override_mm=GCBC_OVERRIDE_MM)}
-        return replace(cfg, **more.get(condition, {})), None
+        return replace(cfg, **more.get(condition, {}))
     name = condition.removeprefix("with-")
     if condition.startswith("with-") and name in ABLATIONS:
-        return replace(cfg, detection=ABLATIONS[name]), ABLATIONS[name]
+        return replace(cfg, detection=ABLATIONS[name])
     raise ValueError(f"unknown condition {condition!r}: use without, with, oracle, with-gcbc, with-gcbc-no-prior, with-gcbc-override, with-policy-depth, "
                      f"with-no-prior, with-no-fitness-gate, with-proposal, with-minimal, with-grasp-frame-gate, with-restore or with-<{'|'.join(ABLATIONS)}>")
 
@@ -82,9 +82,8 @@ def hook_for(env, condition: str, checkpoint: str | None = None, log_dir: str | 
     """The hook a condition wraps ``env`` in (``None`` for ``without``); ``selector``: a VLM
     selector for the detector (``detection.selectors.vlm_selector_from_cli``; share one across
     hooks, so that they share its failure breaker), else the offline one."""
-    spec = condition_config(condition, checkpoint, log_dir, blocking, grasp_prior, base)
-    if spec is None:
+    cfg = condition_config(condition, checkpoint, log_dir, blocking, grasp_prior, base)
+    if cfg is None:
         return None
-    cfg, _ = spec
     detector = None if selector is None else GraspDetector(selector=selector, config=cfg.detection)
     return GraspCorrect(env, cfg, detector=detector)

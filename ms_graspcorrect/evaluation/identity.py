@@ -36,9 +36,8 @@ def job_identity(task: str, policy: str, condition: str, control_mode: str, poli
     pfile = policy_file(policy, task, policy_dir)
     if pfile is not None:
         ident["policy_file"] = file_digest(pfile) if pfile.is_file() else f"missing: {pfile}"
-    spec = condition_config(condition, checkpoint, blocking=blocking, grasp_prior=grasp_prior, base=base)
-    if spec is not None:
-        cfg, _ = spec  # the tree holds the detection config (an ablation's too)
+    cfg = condition_config(condition, checkpoint, blocking=blocking, grasp_prior=grasp_prior, base=base)
+    if cfg is not None:  # the tree holds the detection config (an ablation's too)
         hook = {k: v for k, v in asdict(cfg).items() if k not in ("log_dir", "max_log_mb", "rerun_path", "keep_images", "grasp_prior")}
         prior = resolve_prior(cfg.grasp_prior, task)
         hook["grasp_prior"] = None if prior is None else bytes_digest(json.dumps(asdict(prior), sort_keys=True).encode())

@@ -80,7 +80,7 @@ def test_a_ring_re_grasp_lands_where_the_policy_believes_it_holds_the_ring(seed)
     the reference grasp would (within 2.5 mm and 5 deg, on the ring as it lies at the second look)."""
     env = make_env(TASK, max_episode_steps=episode_steps(TASK))
     u = env.unwrapped
-    cfg, _ = condition_config("with")
+    cfg = condition_config("with")
     hook = GraspCorrect(env, cfg)
     policy = load_policy("expert", hook, TASK)
     seen = {}
