@@ -10,7 +10,8 @@ every exact hand-camera frame the hook rendered, then fits each object's frame o
     python benchmarks/sensing_frames.py --task PlaceCups-v1 --seeds 0 1 2 --draws 3
 
 Rows: the noisy frame as the sensor gives it (no repair), repaired (perception_repair), and
-repaired with the outline trimmed (the hook's default under realistic sensing). docs/sensing.md
+repaired with the robust frame fit (the hook's default under realistic sensing: a rim refused on
+a ragged square). docs/sensing.md
 quotes its numbers.
 """
 

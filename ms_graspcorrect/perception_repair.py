@@ -10,9 +10,9 @@ frames are imperfect (:class:`PerceptionConfig`, on by default under realistic s
    pixels, enclosed by it) whose depth lies on the object's surface is closed, as SAM's
    ``remove_small_regions`` does with a mask's holes; then, in the band ``band_px`` wide inside
    each mask's boundary, a pixel leaves the mask when it has no depth or its depth is more than
-   ``margin_m`` from the object's there (the mean of the mask's inner pixels in a ``window_px``
-   window): a segmenter's bleed onto the background, a stereo camera's flying pixel or edge
-   dropout. A mask is never grown by depth (a flying pixel at the edge has the object's depth as
+   ``margin_m`` off the object's surface there (:func:`off_surface`: the plane through the mask's
+   inner pixels in a ``window_px`` window, and their depth range): a segmenter's bleed onto the
+   background, a stereo camera's flying pixel or edge dropout. A mask is never grown by depth (a flying pixel at the edge has the object's depth as
    often as not; a boundary filled from the object's depth measured 5-8 mm too wide on
    InsertPeg-v2's ring), and never against another object, where depth cannot tell;
 2. **outliers out of the masks**: a pixel whose depth is more than ``jump_m`` from the median of
@@ -53,6 +53,9 @@ class PerceptionConfig:
             ``never``.
         band_px, window_px, margin_m: the refinement's band inside each mask's boundary, the
             window the object's depth is taken in, and how far from it a band pixel's depth may be.
+        band_test: ``surface`` (default: :func:`off_surface`) or ``mean`` (the first version:
+            the inner pixels' mean depth in the window, which clears a cup's outline; kept to
+            measure against, ``benchmarks/sensing_choices.py``).
         hole_px: the largest mask hole on the object's surface that is closed.
         jump_m: a depth this far from its object's neighbours' median is an outlier.
         fill_iterations: how many pixels deep a hole is filled from its rim; deeper ones stay
@@ -66,6 +69,7 @@ class PerceptionConfig:
     band_px: int = 2
     window_px: int = 9
     margin_m: float = 0.003
+    band_test: str = "surface"
     hole_px: int = 16
     jump_m: float = 0.01
     fill_iterations: int = 6
@@ -75,6 +79,8 @@ class PerceptionConfig:
     def __post_init__(self):
         if self.repair not in ("auto", "always", "never"):
             raise ValueError(f"repair must be 'auto', 'always' or 'never'; got {self.repair!r}")
+        if self.band_test not in ("surface", "mean"):
+            raise ValueError(f"band_test must be 'surface' or 'mean'; got {self.band_test!r}")
         if self.band_px < 0 or self.window_px < 3 or self.window_px % 2 == 0:
             raise ValueError(f"band_px must be >= 0 and window_px odd and >= 3; got {self.band_px}, {self.window_px}")
         if self.hole_px < 0:
@@ -120,6 +126,58 @@ def _local_mean(depth: np.ndarray, sel: np.ndarray, k: int) -> tuple[np.ndarray,
     total = cv2.boxFilter(np.where(sel, depth, 0).astype(np.float32), -1, (k, k), normalize=False,
                           borderType=cv2.BORDER_CONSTANT)
     return total / np.maximum(count, 1), count
+
+
+def _local_envelope(depth: np.ndarray, sel: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per pixel: the least and the greatest depth of the ``sel`` pixels in its k x k window
+    (+-1000 m where there are none)."""
+    big, kernel = np.float32(1e3), np.ones((k, k), np.uint8)
+    lo = cv2.erode(np.where(sel, depth, big).astype(np.float32), kernel, borderType=cv2.BORDER_CONSTANT,
+                   borderValue=float(big))
+    hi = cv2.dilate(np.where(sel, depth, -big).astype(np.float32), kernel, borderType=cv2.BORDER_CONSTANT,
+                    borderValue=float(-big))
+    return lo, hi
+
+
+def _local_plane(depth: np.ndarray, sel: np.ndarray, k: int, where: np.ndarray) -> np.ndarray:
+    """At the ``where`` pixels (else 0): the depth there of the least-squares plane (in pixel
+    coordinates) through the ``sel`` pixels of its k x k window; their mean where fewer than 6 or
+    collinear (no plane)."""
+    h, w = depth.shape
+    yy, xx = (a.astype(np.float64) for a in np.indices((h, w)))
+    s, d = sel.astype(np.float64), np.where(sel, depth, 0.0).astype(np.float64)
+    box = lambda a: cv2.boxFilter(a, -1, (k, k), normalize=False, borderType=cv2.BORDER_CONSTANT)[where]  # noqa: E731
+    n, sx, sy = box(s), box(s * xx), box(s * yy)
+    a = np.stack([np.stack([n, sx, sy], -1), np.stack([sx, box(s * xx * xx), box(s * xx * yy)], -1),
+                  np.stack([sy, box(s * xx * yy), box(s * yy * yy)], -1)], -2)
+    rhs = np.stack([box(d), box(d * xx), box(d * yy)], -1)
+    out = rhs[:, 0] / np.maximum(n, 1)  # the mean
+    a = a + 1e-6 * np.eye(3)
+    fit = (n >= 6) & (np.abs(np.linalg.det(a)) > 1e-9)
+    if fit.any():
+        coef = np.linalg.solve(a[fit], rhs[fit][..., None])[..., 0]
+        out[fit] = coef[:, 0] + coef[:, 1] * xx[where][fit] + coef[:, 2] * yy[where][fit]
+    full = np.zeros((h, w), np.float32)
+    full[where] = out
+    return full
+
+
+def off_surface(depth: np.ndarray, core: np.ndarray, config: PerceptionConfig,
+                where: np.ndarray | None = None) -> np.ndarray:
+    """(H, W) bool, at the ``where`` pixels (default: all): depths off the object's surface near them, the surface given by its ``core``
+    pixels (measured, well inside its mask): more than ``margin_m`` from the plane through the core
+    in the ``window_px`` window *and* outside the core's depth range there widened by ``margin_m``.
+    The plane keeps a steep wall seen obliquely (a cup's side: its depth changes by millimetres a
+    pixel); the range keeps a thin rim beside a deep inside (a mug's, where the plane through rim and
+    inside misses both). The first version, the core's mean depth (``band_test="mean"``), cleared
+    a mug's whole outline: on PlaceCups-v1 and -v2 the choice on noisy frames found the exact
+    frame's correction at the same place 40 times in 135, against 91 with this test
+    (``benchmarks/sensing_choices.py``, docs/sensing.md)."""
+    c = config
+    where = np.ones(depth.shape, bool) if where is None else where
+    plane = _local_plane(depth, core, c.window_px, where)
+    lo, hi = _local_envelope(depth, core, c.window_px)
+    return where & (np.abs(depth - plane) > c.margin_m) & ((depth < lo - c.margin_m) | (depth > hi + c.margin_m))
 
 
 def close_small_holes(depth: np.ndarray, mask: np.ndarray, free: np.ndarray, d_obj: np.ndarray, n_obj: np.ndarray,
@@ -171,7 +229,11 @@ def refine_masks(depth: np.ndarray, seg: np.ndarray, objects: np.ndarray, free: 
             core = cv2.erode(mask.astype(np.uint8), kernel).astype(bool)
             d_obj, n_obj = _local_mean(depth, core & measured, c.window_px)
         band = mask & ~core & (n_obj > 0)
-        out[band & (~measured | (np.abs(depth - d_obj) > c.margin_m))] = 0
+        if c.band_test == "surface":
+            off = off_surface(depth, core & measured, c, where=band & measured)
+        else:
+            off = np.abs(depth - d_obj) > c.margin_m
+        out[band & (~measured | off)] = 0
     return out
 
 

@@ -200,16 +200,44 @@ class ObjectModel:
             cov = np.einsum("ij,ijk,ijl->ikl", w, dc, dc) / cnt[:, None, None]
             vals, vecs = np.linalg.eigh(cov)
             tangent[edge] = vecs[:, :, 1]
-            straight[edge] = (vals[:, 0] <= 0.2 * np.maximum(vals[:, 1], 1e-12)) & (cnt >= 3)
-        m8 = mask.astype(np.uint8)
-        ring = cv2.dilate(m8, np.ones((3, 3), np.uint8)).astype(bool) & ~mask
-        border = mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any()
+            ratio = REPAIRED_STRAIGHT_RATIO if view.repaired else STRAIGHT_RATIO
+            straight[edge] = (vals[:, 0] <= ratio * np.maximum(vals[:, 1], 1e-12)) & (cnt >= 3)
+        ring = _neighbourhood(mask, view) & ~mask
+        reach = ring | mask if view.repaired else mask  # exact: the mask itself on the border
+        border = reach[0].any() or reach[-1].any() or reach[:, 0].any() or reach[:, -1].any()
         hidden = bool((ring & front).any())  # an occluder next to the mask and in front of the object
         area = float((view.depth[mask].astype(np.float64) ** 2).sum() / (fx * fy))
         ys, xs = ys[sel], xs[sel]
         return cls(pts, view.rgb[ys, xs].astype(np.float64), centroid, edge, tangent, straight,
                    complete=not (border or hidden), area=area, hidden_edge=hidden_edge, density=density,
                    robust=view.repaired)
+
+
+#: A boundary point is on a straight face where its neighbourhood's minor axis variance is at most
+#: this share of the major's (else the outline turns there: a corner) ...
+STRAIGHT_RATIO = 0.2
+#: ... on a repaired view: a segmenter's boundary wanders by a pixel (1.5 mm at 15 cm), and at 0.2
+#: a cup's outline read as corners (45 deg, not antipodal) on most noisy frames; at 0.35
+#: StackCups-v2's corrections were found at the same place on 86 of 105 noisy frames against 52
+#: (``benchmarks/sensing_choices.py --repaired-straight-ratio``, docs/sensing.md).
+REPAIRED_STRAIGHT_RATIO = 0.35
+#: On a repaired view, how far (px) the segmenter's mask may lie from an occluder or the image's
+#: border and still be cut off by it (a segmenter's boundary wanders by a pixel or two).
+REPAIRED_GAP_PX = 2
+
+
+def _neighbourhood(mask: np.ndarray, view: ObjectView) -> np.ndarray:
+    """(H, W) bool: the pixels next to ``mask`` that tell whether something cuts it off: on an
+    exact view its 8-neighbours; on a repaired one, those within ``REPAIRED_GAP_PX`` of the
+    segmenter's mask before the repair (InsertPeg-v2: a ring whose pixels beside the finger the
+    repair had cleared read as whole, and its re-grasp was aimed up to 36 mm off)."""
+    import cv2
+
+    near = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    if view.repaired and view.raw_mask is not None:
+        k = np.ones((2 * REPAIRED_GAP_PX + 1,) * 2, np.uint8)
+        near |= cv2.dilate(view.raw_mask.astype(np.uint8), k).astype(bool)
+    return near
 
 
 @dataclass
@@ -318,7 +346,7 @@ def assess(model: ObjectModel, poses: np.ndarray, half_span: float,
         inner = slab[:, i_at] & (qz[:, i_at] <= c.pad_half_length)
         for j in range(c.bins):
             inb = inner & (i_x >= edges[j]) & (i_x <= edges[j + 1])
-            in_lo, in_hi = np.where(inb, i_y, inf).min(1), np.where(inb, i_y, -inf).max(1)
+            in_lo, in_hi = np.where(inb, i_y, inf).min(1, initial=inf), np.where(inb, i_y, -inf).max(1, initial=-inf)
             unknown_lo[:, j] |= inb.any(1) & (in_lo < np.where(occupied[:, j], lo_b[:, j], inf) - reach)
             unknown_hi[:, j] |= inb.any(1) & (in_hi > np.where(occupied[:, j], hi_b[:, j], -inf) + reach)
     shares = []

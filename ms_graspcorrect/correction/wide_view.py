@@ -52,6 +52,21 @@ def agreement(model: ObjectModel, view: ObjectView, dilate_px: int = 2, min_shar
     return float(mask[px[inside, 1], px[inside, 0]].mean())
 
 
+#: How much smaller (m) than the part o_t(g)-W saw a whole view's object may read on a repaired
+#: view (its outline is a pixel or two off).
+COVER_TOLERANCE = 0.004
+
+
+def covers(whole: ObjectFrame, part: ObjectFrame, tolerance: float = COVER_TOLERANCE) -> bool:
+    """Whether ``whole`` (a frame fitted on an earlier view that saw the object whole) is at least
+    as large, along each of its sorted extents, as ``part`` (the cut-off view's): a whole object
+    is not smaller than a part of it. On noisy earlier frames, seen from higher up with more depth
+    noise, the layer above the fingertips can hold only a crescent of a mug's rim; that crescent,
+    "whole", put PlaceCups-v1's mug 13-21 mm from where o_t(g)-W saw it (48 x 22 mm against a
+    52 mm rim) and no stable grasp was found there."""
+    return bool(np.all(np.sort(whole.extents)[::-1] >= np.sort(part.extents)[::-1] - tolerance))
+
+
 def _sides(model: ObjectModel, center: np.ndarray, axis: np.ndarray, width: float):
     """(lo, hi, lo_own, hi_own): the model's extent along ``axis`` from ``center`` and whether each
     end is the object's own (:func:`.object_frame.own_ends`, for an object ``width`` wide)."""
@@ -116,7 +131,10 @@ def look_back(render: Callable[[int], object], target_id: int, robot_ids: np.nda
             break
         wide = ObjectModel.before_grasp(view, seg, robot_ids, tcp, stability)
         if wide.complete:
-            return ObjectFrame.from_model(wide), int(k)
+            whole = ObjectFrame.from_model(wide)
+            if not (wide.robust and not covers(whole, frame)):
+                return whole, int(k)
+            continue  # a noisy view's "whole" object smaller than the part o_t(g)-W saw: not whole
         if elongated:
             others.append(wide)
             used = int(k)

@@ -35,13 +35,19 @@ class ObjectView:
     #: From a frame a real camera's imperfections were repaired on (``CameraFrame.measured`` set:
     #: :mod:`ms_graspcorrect.perception_repair`): models fitted on it say so (``ObjectModel.robust``).
     repaired: bool = False
+    #: On a repaired view: the segmenter's mask of the same object before the repair cleared its
+    #: boundary (where the object met a finger or the image's border, it still does).
+    raw_mask: np.ndarray | None = None
 
     @classmethod
     def from_frame(cls, frame: CameraFrame, mask: np.ndarray, b: int = 0) -> ObjectView:
         if mask.shape != frame.depth.shape[1:]:
             raise ValueError(f"mask shape {mask.shape} does not match the frame's {frame.depth.shape[1:]}")
-        return cls(frame.rgb[b], frame.depth[b], mask.astype(bool), frame.intrinsic[b], frame.extrinsic[b],
-                   repaired=frame.measured is not None)
+        mask, raw = mask.astype(bool), None
+        if frame.measured is not None and frame.raw_segmentation is not None:
+            raw = np.isin(frame.raw_segmentation[b], np.unique(frame.segmentation[b][mask])) | mask
+        return cls(frame.rgb[b], frame.depth[b], mask, frame.intrinsic[b], frame.extrinsic[b],
+                   repaired=frame.measured is not None, raw_mask=raw)
 
     def backproject(self, uv: np.ndarray, depth: np.ndarray | None = None) -> np.ndarray:
         """World points (N, 3) of pixels ``uv`` (N, 2) (x, y: column and row indices) at their depth

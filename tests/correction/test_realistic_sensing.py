@@ -72,6 +72,51 @@ def test_masks_are_cleared_to_the_depth_edge_and_closed_on_the_surface_but_never
     assert (out[12:27, 13:28][exact[12:27, 13:28] == 7] == 7).all()  # the object's inside is kept
 
 
+def test_a_steep_wall_and_a_thin_rim_beside_a_deep_inside_keep_their_outline():
+    n = 40
+    depth, seg = np.full((n, n), 0.60), np.zeros((n, n), int)
+    # A cup's side seen obliquely: depth rises 4 mm a pixel towards its outline (rows 10..29).
+    seg[10:30, 5:15] = 5
+    depth[10:30, 5:15] = (0.40 + 0.004 * np.arange(20))[:, None]
+    # A mug's rim, 2 px thick (rows 10-11), its inner wall falling away 2 mm a pixel below it and
+    # the deep inside 6 cm below the rim (columns 22-37).
+    seg[10:30, 22:38] = 6
+    depth[10:30, 22:38] = np.r_[[0.36, 0.36], 0.36 + 0.002 * np.arange(1, 9), np.full(10, 0.42)][:, None]
+    depth[29, 8] = 0.52  # a flying pixel on the side's outline, halfway to the table
+    out = repair_frame(_frame(depth, seg), config=PerceptionConfig()).segmentation[0]
+    side, rim = (seg == 5), (seg == 6)
+    side[29, 8] = False
+    assert (out[side] == 5).all() and out[29, 8] == 0  # the wall kept, the flying pixel out
+    assert (out[rim] == 6).all()  # the rim kept beside the deep inside
+    # The first version judged the band against the core's mean depth: it cleared both.
+    first = repair_frame(_frame(depth, seg), config=PerceptionConfig(band_test="mean")).segmentation[0]
+    assert (first[27:30][side[27:30]] != 5).any() and (first[10:12][rim[10:12]] != 6).any()
+
+
+def test_a_repaired_view_cut_off_by_a_finger_is_not_whole():
+    from ms_graspcorrect.correction.stability import ObjectModel
+    from ms_graspcorrect.detection.geometry import ObjectView
+
+    n = 40
+    f = 60.0
+    depth, seg = np.full((n, n), 0.50), np.zeros((n, n), int)
+    seg[10:30, 8:30], depth[10:30, 8:30] = 5, 0.40  # the object
+    seg[10:30, 30:36], depth[10:30, 30:36] = 9, 0.30  # a finger in front of its right side
+    frame = _frame(depth, seg)
+    frame.intrinsic[0] = np.array([[f, 0, n / 2], [0, f, n / 2], [0, 0, 1]], np.float32)
+    frame.extrinsic[0] = np.array([[1, 0, 0, 0], [0, -1, 0, 0], [0, 0, -1, 0.5]], np.float32)
+    model = lambda fr, m: ObjectModel.from_view(ObjectView.from_frame(fr, m), occluder=fr.segmentation[0] == 9,  # noqa: E731
+                                                layer_z=-1.0)
+    assert not model(frame, seg == 5).complete  # exact: the mask meets the finger
+    seen = repair_frame(frame, keep_ids=(9,), config=PerceptionConfig())
+    cleared = seen.segmentation[0] == 5
+    cleared[:, 27:30] = False  # the repair (a shadow, flying pixels) took the columns beside the finger
+    assert not model(seen, cleared).complete  # the segmenter's mask still met it
+    exact_cleared = _frame(depth, np.where(cleared | (seg != 5), seg, 0))
+    exact_cleared.intrinsic[:], exact_cleared.extrinsic[:] = frame.intrinsic, frame.extrinsic
+    assert model(exact_cleared, exact_cleared.segmentation[0] == 5).complete  # what the old rule saw: a whole object
+
+
 def test_a_hole_too_deep_to_fill_leaves_the_mask():
     n = 30
     depth, seg = np.full((n, n), 0.5), np.zeros((n, n), int)
@@ -84,7 +129,7 @@ def test_a_hole_too_deep_to_fill_leaves_the_mask():
 
 
 def test_perception_config_checks_its_fields():
-    for bad in (dict(repair="sometimes"), dict(jump_m=0.0), dict(hole_px=-1), dict(fill_iterations=-1), dict(min_confidence=1.5)):
+    for bad in (dict(repair="sometimes"), dict(band_test="median"), dict(jump_m=0.0), dict(hole_px=-1), dict(fill_iterations=-1), dict(min_confidence=1.5)):
         with pytest.raises(ValueError, match=next(iter(bad))):
             PerceptionConfig(**bad)
     assert not PerceptionConfig().active("exact") and PerceptionConfig().active("realistic")
@@ -166,3 +211,41 @@ def test_an_untrusted_pre_grasp_frame_is_followed_by_earlier_ones_and_exact_fram
     plain.reset(env, 3, 0)
     k, (frame, _), conf = plain.first_trusted(shots(missed, None), 7)
     assert k == 0 and conf is None and frame is missed
+
+
+def test_a_whole_view_smaller_than_the_part_seen_does_not_cover_it():
+    from dataclasses import replace
+
+    from ms_graspcorrect.correction.object_frame import ObjectFrame
+    from ms_graspcorrect.correction.stability import ObjectModel
+    from ms_graspcorrect.correction.wide_view import covers
+
+    from .synthetic_view import box_view
+
+    mug = ObjectFrame.from_model(ObjectModel.from_view(box_view(0.052, 0.052, 0.09, disc=True)))
+    assert covers(mug, mug) and covers(replace(mug, extents=mug.extents - 0.003), mug)  # a pixel of noise
+    part = replace(mug, extents=np.array([0.030, 0.020]))
+    assert covers(mug, part)  # a whole object is larger than a part of it
+    crescent = replace(mug, extents=np.array([0.048, 0.022]))  # PlaceCups-v1: a rim's crescent from higher up
+    assert not covers(crescent, mug)
+
+
+def test_a_cut_off_view_of_outline_only_is_scored_without_error():
+    from ms_graspcorrect.correction.stability import ObjectModel, assess
+    from ms_graspcorrect.detection.geometry import ObjectView
+
+    n, f = 40, 60.0
+    depth, seg = np.full((n, n), 0.50), np.zeros((n, n), int)
+    seg[18:20, 10:21], depth[18:20, 10:21] = 5, 0.40  # a strip 2 px thick, 10 cm up: all outline
+    seg[18:20, 21:23], depth[18:20, 21:23] = 5, 0.49  # its end 1 cm up, below the layer, against...
+    seg[16:22, 23:27], depth[16:22, 23:27] = 9, 0.30  # ... a finger in front of it
+    frame = _frame(depth, seg)
+    frame.intrinsic[0] = np.array([[f, 0, n / 2], [0, f, n / 2], [0, 0, 1]], np.float32)
+    frame.extrinsic[0] = np.array([[1, 0, 0, 0], [0, -1, 0, 0], [0, 0, -1, 0.5]], np.float32)
+    model = ObjectModel.from_view(ObjectView.from_frame(frame, seg == 5), occluder=seg == 9, layer_z=0.05)
+    assert not model.complete and model.edge.all()  # cut off by the finger, and no inside in the layer
+    pose = np.eye(4)
+    pose[:3, :3] = np.diag([1.0, -1.0, -1.0])  # approach straight down
+    pose[:3, 3] = model.points.mean(0)
+    a = assess(model, pose[None], 0.04)  # an empty inside once failed with a zero-size reduction
+    assert len(a.stable) == 1
