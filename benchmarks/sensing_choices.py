@@ -30,9 +30,7 @@ from dataclasses import replace
 import numpy as np
 
 from ms_graspcorrect.correction import hook, seeing, stability
-from ms_graspcorrect.correction.grasp_choice import choose_grasp
-from ms_graspcorrect.correction.stability import ObjectModel
-from ms_graspcorrect.detection.geometry import ObjectView
+from ms_graspcorrect.correction.grasp_choice import choose_on_frame
 from ms_graspcorrect.evaluation.with_without import EpisodeRunner
 from ms_graspcorrect.grasp_moment import robot_segmentation_ids
 from ms_graspcorrect.perception_repair import PerceptionConfig, repair_frame
@@ -75,14 +73,8 @@ def hook_choices(task: str, policy: str, episodes: int) -> list[dict]:
 
 
 def choice_on(frame, item: dict):
-    seg = frame.segmentation[0]
-    mask = seg == item["target"]
-    if mask.sum() < 12:
-        return None
-    model = ObjectModel.before_grasp(ObjectView.from_frame(frame, mask), seg, np.array(item["robot"]), item["tcp"],
-                                     item["stability"])
-    return choose_grasp(model, item["tcp"], item["half_span"], item["prior"], proposals=[],
-                        stability=item["stability"], config=item["config"])
+    return choose_on_frame(frame, item["target"], np.array(item["robot"]), item["tcp"], item["half_span"],
+                           item["prior"], stability=item["stability"], config=item["config"])
 
 
 def _kind(choice) -> str:

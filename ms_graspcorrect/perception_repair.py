@@ -147,16 +147,17 @@ def _local_plane(depth: np.ndarray, sel: np.ndarray, k: int, where: np.ndarray) 
     yy, xx = (a.astype(np.float64) for a in np.indices((h, w)))
     s, d = sel.astype(np.float64), np.where(sel, depth, 0.0).astype(np.float64)
     box = lambda a: cv2.boxFilter(a, -1, (k, k), normalize=False, borderType=cv2.BORDER_CONSTANT)[where]  # noqa: E731
-    n, sx, sy = box(s), box(s * xx), box(s * yy)
-    a = np.stack([np.stack([n, sx, sy], -1), np.stack([sx, box(s * xx * xx), box(s * xx * yy)], -1),
-                  np.stack([sy, box(s * xx * yy), box(s * yy * yy)], -1)], -2)
+    n, sx, sy, sxy = box(s), box(s * xx), box(s * yy), box(s * xx * yy)
+    a = np.stack([np.stack([n, sx, sy], -1), np.stack([sx, box(s * xx * xx), sxy], -1),
+                  np.stack([sy, sxy, box(s * yy * yy)], -1)], -2)
     rhs = np.stack([box(d), box(d * xx), box(d * yy)], -1)
     out = rhs[:, 0] / np.maximum(n, 1)  # the mean
     a = a + 1e-6 * np.eye(3)
     fit = (n >= 6) & (np.abs(np.linalg.det(a)) > 1e-9)
     if fit.any():
         coef = np.linalg.solve(a[fit], rhs[fit][..., None])[..., 0]
-        out[fit] = coef[:, 0] + coef[:, 1] * xx[where][fit] + coef[:, 2] * yy[where][fit]
+        px, py = xx[where][fit], yy[where][fit]
+        out[fit] = coef[:, 0] + coef[:, 1] * px + coef[:, 2] * py
     full = np.zeros((h, w), np.float32)
     full[where] = out
     return full

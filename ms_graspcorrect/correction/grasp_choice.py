@@ -228,19 +228,27 @@ def route_override(model: ObjectModel, policy_tcp: np.ndarray, half_span: float,
                        chosen=dict(a.summary(0), source=source, cost=round(cost_, 2)), candidates=1, frame=frame)
 
 
-def gate_on_frame(frame, target_id: int, robot_ids: np.ndarray, tcp: np.ndarray, half_span: float,
-                  prior: GraspPrior | None, min_pixels: int = 12, stability: StabilityConfig | None = None,
-                  config: ChoiceConfig | None = None) -> GraspChoice | None:
-    """The gate alone on one camera frame (e.g. o_t(g), with the open fingers around the object):
-    the :class:`GraspChoice` when it keeps the policy's grasp as stable, else ``None``."""
+def choose_on_frame(frame, target_id: int, robot_ids: np.ndarray, tcp: np.ndarray, half_span: float,
+                    prior: GraspPrior | None, min_pixels: int = 12, stability: StabilityConfig | None = None,
+                    config: ChoiceConfig | None = None) -> GraspChoice | None:
+    """:func:`choose_grasp` (the search alone: no proposals) on the target as one camera frame
+    shows it; ``None`` when its mask holds fewer than ``min_pixels``."""
     from ms_graspcorrect.detection.geometry import ObjectView
 
     mask = frame.segmentation[0] == target_id
     if int(mask.sum()) < min_pixels:
         return None
     model = ObjectModel.before_grasp(ObjectView.from_frame(frame, mask), frame.segmentation[0], robot_ids, tcp, stability)
-    choice = choose_grasp(model, tcp, half_span, prior, proposals=[], stability=stability, config=config)
-    return choice if choice.keep and choice.reason == "policy-grasp-stable" else None
+    return choose_grasp(model, tcp, half_span, prior, proposals=[], stability=stability, config=config)
+
+
+def gate_on_frame(frame, target_id: int, robot_ids: np.ndarray, tcp: np.ndarray, half_span: float,
+                  prior: GraspPrior | None, min_pixels: int = 12, stability: StabilityConfig | None = None,
+                  config: ChoiceConfig | None = None) -> GraspChoice | None:
+    """The gate alone on one camera frame (e.g. o_t(g), with the open fingers around the object):
+    the :class:`GraspChoice` when it keeps the policy's grasp as stable, else ``None``."""
+    choice = choose_on_frame(frame, target_id, robot_ids, tcp, half_span, prior, min_pixels, stability, config)
+    return choice if choice is not None and choice.keep and choice.reason == "policy-grasp-stable" else None
 
 
 def _shifted(poses: np.ndarray, offsets: np.ndarray) -> np.ndarray:

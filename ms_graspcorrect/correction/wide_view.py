@@ -132,7 +132,7 @@ def look_back(render: Callable[[int], object], target_id: int, robot_ids: np.nda
         wide = ObjectModel.before_grasp(view, seg, robot_ids, tcp, stability)
         if wide.complete:
             whole = ObjectFrame.from_model(wide)
-            if not (wide.robust and not covers(whole, frame)):
+            if not wide.robust or covers(whole, frame):
                 return whole, int(k)
             continue  # a noisy view's "whole" object smaller than the part o_t(g)-W saw: not whole
         if elongated:
