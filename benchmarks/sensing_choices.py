@@ -123,9 +123,12 @@ def main() -> None:
     ap.add_argument("--band-tests", nargs="+", default=["surface", "mean"])
     ap.add_argument("--repaired-straight-ratio", type=float, default=stability.REPAIRED_STRAIGHT_RATIO,
                     help="the outline's straightness ratio on repaired views (0.2 before this round, as on exact ones)")
+    ap.add_argument("--repaired-patch-gap", type=int, default=stability.REPAIRED_PATCH_GAP,
+                    help="the longest gap (pad bins) in a repaired outline's patch that counts as touched (0 before this round)")
     ap.add_argument("--cache", help="a pickle of the collected choices: read when it exists, else written")
     args = ap.parse_args()
     stability.REPAIRED_STRAIGHT_RATIO = args.repaired_straight_ratio
+    stability.REPAIRED_PATCH_GAP = args.repaired_patch_gap
     if args.cache and os.path.exists(args.cache):
         with open(args.cache, "rb") as f:
             items = pickle.load(f)
@@ -135,7 +138,7 @@ def main() -> None:
             with open(args.cache, "wb") as f:
                 pickle.dump(items, f)
     print(f"{args.task} ({args.policy}), {args.episodes} episodes: {len(items)} choices, {args.draws} noise draws each; "
-          f"straightness ratio on repaired views {args.repaired_straight_ratio}")
+          f"straightness ratio on repaired views {args.repaired_straight_ratio}, patch gap {args.repaired_patch_gap}")
     print("| band test | corrections asked (exact) | found at the same place | elsewhere | none found (kept) "
           "| stable (exact) | kept as stable | corrected |")
     print("|---|---|---|---|---|---|---|---|")

@@ -282,14 +282,19 @@ def repair_frame(frame: CameraFrame, keep_ids=(), config: PerceptionConfig = Per
 
 
 def target_confidence(frame: CameraFrame, target_id: int, b: int = 0) -> dict:
-    """How much of the target the camera saw, on a frame from :func:`repair_frame`: ``valid`` (the
-    fraction of the segmenter's mask with measured depth), ``inliers`` (the fraction not an
-    outlier), ``confidence`` (their product) and ``pixels`` (the mask as segmented)."""
+    """How much of the target the hook has to judge on, on a frame from :func:`repair_frame`:
+    ``valid`` (the fraction of the segmenter's mask with depth once repaired: measured, or filled
+    from the hole's rim), ``inliers`` (the fraction not an outlier), ``confidence`` (their
+    product), ``measured`` (the fraction with measured depth, before the fill) and ``pixels``
+    (the mask as segmented). Counted over measured depth alone, a shiny white cup's dropouts,
+    which the fill closes, kept 7 grasps of 420 episodes for perception (confidence 0.47-0.60),
+    in 3 of them where the exact view's correction succeeded."""
     raw = (frame.segmentation if frame.raw_segmentation is None else frame.raw_segmentation)[b] == target_id
     n = int(raw.sum())
     if not n:
-        return dict(valid=0.0, inliers=0.0, confidence=0.0, pixels=0)
+        return dict(valid=0.0, inliers=0.0, confidence=0.0, measured=0.0, pixels=0)
     measured = (frame.depth > 0 if frame.measured is None else frame.measured)[b]
     outliers = np.zeros_like(measured) if frame.outliers is None else frame.outliers[b]
-    valid, inliers = float(measured[raw].mean()), 1.0 - float(outliers[raw].mean())
-    return dict(valid=round(valid, 4), inliers=round(inliers, 4), confidence=round(valid * inliers, 4), pixels=n)
+    valid, inliers = float((frame.depth[b] > 0)[raw].mean()), 1.0 - float(outliers[raw].mean())
+    return dict(valid=round(valid, 4), inliers=round(inliers, 4), confidence=round(valid * inliers, 4),
+                measured=round(float(measured[raw].mean()), 4), pixels=n)

@@ -42,22 +42,20 @@ def follow_object(env, ik, config, b: int, look: dict, see=None):
         return rec, None, None
     model = ObjectModel.before_grasp(ObjectView.from_frame(frame, mask), frame.segmentation[0],
                                      robot_segmentation_ids(env), look["tcp"], c.stability)
-    before, now = look["frame"], ObjectFrame.from_model(model)
-    whole = (model.complete or now.measurable) and (look["whole"] or before.measurable)
-    if whole:
-        shift, turn = object_motion(before, now)
-    else:  # a part of it seen now: register what is seen onto the object as it was seen whole
-        moved = registered_motion(before, model) if (look["whole"] or before.measurable) else None
-        if moved is None:
-            return rec, None, None
-        (shift, turn), whole = moved, True
+    move = object_move(look, model)
+    if move is None:
+        return rec, None, None
+    shift, turn, how = move
+    if how != "frames":
         rec["registered"] = True
+        if how == "registered: frames differ":
+            rec["frames_differ"] = True
     distance = float(np.linalg.norm(shift))
     rec.update(shift_mm=round(distance * 1000, 2), turn_deg=round(turn, 2))
     moved = distance > c.look_again_shift or abs(turn) > c.look_again_turn_deg
-    if not (whole and moved and distance <= c.max_shift):
+    if not (moved and distance <= c.max_shift):
         return rec, None, None
-    corrected = moved_with(look["corrected"], before.center, shift, turn)
+    corrected = moved_with(look["corrected"], look["frame"].center, shift, turn)
     try:
         plan, _ = plan_regrasp(env, ik, b, look["tcp"], corrected, *look["grip"], c.back_off, c.descend_steps,
                                c.settle_steps, c.close_steps, retreat=False)
@@ -66,6 +64,33 @@ def follow_object(env, ik, config, b: int, look: dict, see=None):
         return rec, None, None
     rec["followed"] = True
     return rec, plan, corrected
+
+
+def object_move(look: dict, model: ObjectModel) -> tuple[np.ndarray, float, str] | None:
+    """(shift (2,) of the frame's centre, turn deg, how) of the object from ``look["frame"]`` to
+    what ``model`` sees now, or ``None`` when it cannot be measured. ``how``: ``"frames"`` (both
+    views show the whole object, or its rim: their frames compared), ``"registered"`` (a part seen
+    now, registered onto the points seen whole: :func:`registered_motion`) or ``"registered: frames
+    differ"`` (on noisy views, a mug's rim found in one look and lost in the other: a rim's centre
+    against a rectangle's about rim and handle, and the handle's side read from the shading,
+    measured moves of 3-12 mm and turns of 150 deg where the mug stood still, PlaceCups-v2: 4 of 17
+    second looks)."""
+    before, now = look["frame"], ObjectFrame.from_model(model)
+    whole = (model.complete or now.measurable) and (look["whole"] or before.measurable)
+    differ = whole and model.robust and before.circle != now.circle
+    if whole and not differ:
+        return (*object_motion(before, now), "frames")
+    fit = dict(max_rms=REPAIRED_MAX_RMS, min_inliers=REPAIRED_MIN_INLIERS) if model.robust else {}
+    moved = registered_motion(before, model, **fit) if (look["whole"] or before.measurable) else None
+    return None if moved is None else (*moved, "registered: frames differ" if differ else "registered")
+
+
+#: On repaired views (both looks through a noisy camera, the earlier one from higher up), the
+#: registration's fit may be looser: rms up to 4 mm with 70 % of the points within 4 mm (exact
+#: views: 2.5 mm and 85 %). On InsertPeg-v2 a ring's registration on noisy views failed in 9 of 27
+#: second looks (rms 2.7-3.6 mm where the exact fit was 1.4-2.5), and 7 of those 9 episodes failed.
+REPAIRED_MAX_RMS = 0.004
+REPAIRED_MIN_INLIERS = 0.7
 
 
 def register_2d(src: np.ndarray, dst: np.ndarray, iterations: int = 30, inlier: float = 0.004):

@@ -63,14 +63,18 @@ class ObjectFrame:
         return self.whole or self.circle
 
     @classmethod
-    def from_model(cls, model: ObjectModel, brightness_gap: float = 8.0) -> ObjectFrame:
+    def from_model(cls, model: ObjectModel, brightness_gap: float = 8.0, axes_deg: float | None = None) -> ObjectFrame:
+        """The frame of ``model``'s points; ``axes_deg``: the angle (deg, mod 90) of its axes when
+        known from another view (else from the points: their minimum-area rectangle, their faces)."""
         import cv2
 
         xy = model.points[:, :2]
         # The minimum-area rectangle of the points seen along the approach: its sides are the
         # object's axes (principal axes are arbitrary for a square's points).
         (cx, cy), (w, h), ang = cv2.minAreaRect(xy.astype(np.float32))
-        axes = _face_axes(model, ang)
+        axes = axes_deg if axes_deg is not None else _face_axes(model, ang)
+        if axes is None and model.robust:
+            axes = _tangent_axes(model)
         if axes is not None:
             # A non-convex outline of straight faces at right angles (a cross): its faces are
             # its axes. Its minimum-area rectangle is not: a cross's is turned 45 deg.
@@ -173,13 +177,34 @@ def _rim_circle(model: ObjectModel, min_points: int = 20, band: float = 0.05, ma
     if radius <= 0 or on.sum() < min_points:
         return None
     outer = d >= (1 - band) * radius
-    if model.robust and (d[outer] > (1 + band) * radius).mean() > max_beyond:
-        return None  # a noisy square's inscribed circle: its corners' outline runs on beyond it
+    if model.robust:
+        beyond = d > (1 + band) * radius
+        if beyond[outer].mean() > max_beyond and not _one_sided(xy[beyond] - center):
+            return None  # a noisy square's inscribed circle: its corners' outline runs on beyond it, all round
+        max_gap_deg, min_arc_deg = REPAIRED_RIM_GAP_DEG, REPAIRED_RIM_ARC_DEG
     ang = np.sort(np.degrees(np.arctan2(xy[on, 1] - center[1], xy[on, 0] - center[0])))
     gaps = np.sort(np.diff(np.r_[ang, ang[0] + 360.0]))[::-1]
     if len(gaps) < 3 or gaps[2] > max_gap_deg or 360.0 - gaps[0] - gaps[1] < min_arc_deg:
         return None
     return center, radius
+
+
+#: On a repaired view a rim's outline has dropouts (shiny glaze, a wandering mask): its third
+#: largest gap may reach this (deg) and its arc be this short. At the exact view's 25 and 180 the
+#: rim was lost on 22 of 108 noisy PlaceCups-v2 frames whose exact view found it (13 on the gap,
+#: 3 on the arc, 6 on a handle read as corners).
+REPAIRED_RIM_GAP_DEG = 40.0
+REPAIRED_RIM_ARC_DEG = 150.0
+
+
+def _one_sided(xy: np.ndarray, max_spread_deg: float = 30.0) -> bool:
+    """Whether directions ``xy`` (N, 2) from a centre cluster on one side (circular standard
+    deviation at most ``max_spread_deg``): a mug's handle, not a square's four corners."""
+    if len(xy) == 0:
+        return True
+    u = xy / np.maximum(np.linalg.norm(xy, axis=1, keepdims=True), 1e-9)
+    r = float(np.linalg.norm(u.mean(0)))
+    return r > 0 and math.degrees(math.sqrt(max(-2 * math.log(min(r, 1.0)), 0.0))) <= max_spread_deg
 
 
 def _handle_direction(model: ObjectModel, center: np.ndarray, radius: float, beyond: float = 1.2,
@@ -254,6 +279,29 @@ def _face_axes(model: ObjectModel, rect_deg: float, min_gain: float = 1.3, bin_m
     if score[best] < min_gain * float(piles(np.array([rect_deg]))[0]):
         return None
     return float(turns[best])
+
+
+def _tangent_axes(model: ObjectModel, window_deg: float = 10.0, min_share: float = 0.5) -> float | None:
+    """On a repaired view: the angle (deg, mod 90) its straight faces run at, or ``None`` where
+    too few of them agree (under ``min_share`` of the straight outline within ``window_deg`` of
+    the commonest direction: a round outline). The commonest direction (mod 90) is found on a
+    1 deg histogram smoothed over the window, then refined by the circular mean of the directions
+    within it, so a straight bleed off one side does not pull it. A noisy earlier frame, seen from
+    higher up, tipped a square ring's minimum-area rectangle 12-33 deg off its sides (9 of 30
+    InsertPeg-v2 choices; the ring must go on within 9 deg)."""
+    t = model.tangent[model.edge & model.straight]
+    if len(t) < 12:
+        return None
+    deg = np.mod(np.degrees(np.arctan2(t[:, 1], t[:, 0])), 90.0)
+    hist = np.bincount(np.floor(deg).astype(int) % 90, minlength=90).astype(np.float64)
+    half = int(window_deg // 2)
+    smooth = sum(np.roll(hist, k) for k in range(-half, half + 1))
+    peak = float(np.argmax(smooth)) + 0.5
+    near = np.abs((deg - peak + 45.0) % 90.0 - 45.0) <= window_deg
+    if near.mean() < min_share:
+        return None
+    a = np.radians(4 * deg[near])
+    return float(np.degrees(np.arctan2(np.sin(a).mean(), np.cos(a).mean()) / 4))
 
 
 def _polarity(model: ObjectModel, center: np.ndarray, major: np.ndarray, brightness_gap: float,

@@ -118,8 +118,8 @@ class ObjectModel:
     #: Interior points per m^2 of the layer: fewer than one a pixel where the interior was thinned
     #: to ``max_interior`` points (a peg close up), so a finger's footprint holds fewer of them.
     density: float = math.inf
-    #: Seen through imperfect sensing (the view was repaired): its frame's rim test is stricter
-    #: (:func:`~.object_frame._rim_circle`).
+    #: Seen through imperfect sensing (the view was repaired): the repaired-view rules apply (its
+    #: rim test and axes, :mod:`.object_frame`; short gaps in a pad's patch; the second look's fit).
     robust: bool = False
 
     @classmethod
@@ -202,7 +202,7 @@ class ObjectModel:
             tangent[edge] = vecs[:, :, 1]
             ratio = REPAIRED_STRAIGHT_RATIO if view.repaired else STRAIGHT_RATIO
             straight[edge] = (vals[:, 0] <= ratio * np.maximum(vals[:, 1], 1e-12)) & (cnt >= 3)
-        ring = _neighbourhood(mask, view) & ~mask
+        ring = view.near_outline(mask) & ~mask
         reach = ring | mask if view.repaired else mask  # exact: the mask itself on the border
         border = reach[0].any() or reach[-1].any() or reach[:, 0].any() or reach[:, -1].any()
         hidden = bool((ring & front).any())  # an occluder next to the mask and in front of the object
@@ -221,23 +221,18 @@ STRAIGHT_RATIO = 0.2
 #: StackCups-v2's corrections were found at the same place on 86 of 105 noisy frames against 52
 #: (``benchmarks/sensing_choices.py --repaired-straight-ratio``, docs/sensing.md).
 REPAIRED_STRAIGHT_RATIO = 0.35
-#: On a repaired view, how far (px) the segmenter's mask may lie from an occluder or the image's
-#: border and still be cut off by it (a segmenter's boundary wanders by a pixel or two).
-REPAIRED_GAP_PX = 2
+#: On a repaired view, the most bins (of ``StabilityConfig.bins`` across a pad) a gap between two
+#: touching bins may span and still count as touched: a thin noisy rim's outline drops a pixel here
+#: and there, which left the bins under it empty and its patch short.
+REPAIRED_PATCH_GAP = 2
 
 
-def _neighbourhood(mask: np.ndarray, view: ObjectView) -> np.ndarray:
-    """(H, W) bool: the pixels next to ``mask`` that tell whether something cuts it off: on an
-    exact view its 8-neighbours; on a repaired one, those within ``REPAIRED_GAP_PX`` of the
-    segmenter's mask before the repair (InsertPeg-v2: a ring whose pixels beside the finger the
-    repair had cleared read as whole, and its re-grasp was aimed up to 36 mm off)."""
-    import cv2
-
-    near = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-    if view.repaired and view.raw_mask is not None:
-        k = np.ones((2 * REPAIRED_GAP_PX + 1,) * 2, np.uint8)
-        near |= cv2.dilate(view.raw_mask.astype(np.uint8), k).astype(bool)
-    return near
+def _fill_gaps(touch: np.ndarray, longest: int) -> np.ndarray:
+    """(K, B) bool ``touch`` with each run of at most ``longest`` False bins between two True ones set."""
+    out = touch.copy()
+    for g, j in ((g, j) for g in range(1, longest + 1) for j in range(1, touch.shape[1] - g)):
+        out[:, j:j + g] |= (touch[:, j - 1] & touch[:, j + g] & ~touch[:, j:j + g].any(1))[:, None]
+    return out
 
 
 @dataclass
@@ -349,6 +344,8 @@ def assess(model: ObjectModel, poses: np.ndarray, half_span: float,
             in_lo, in_hi = np.where(inb, i_y, inf).min(1, initial=inf), np.where(inb, i_y, -inf).max(1, initial=-inf)
             unknown_lo[:, j] |= inb.any(1) & (in_lo < np.where(occupied[:, j], lo_b[:, j], inf) - reach)
             unknown_hi[:, j] |= inb.any(1) & (in_hi > np.where(occupied[:, j], hi_b[:, j], -inf) + reach)
+    if model.robust:  # a noisy outline's dropouts are not the object's end: short gaps count as covered
+        face_lo, face_hi = _fill_gaps(face_lo, REPAIRED_PATCH_GAP), _fill_gaps(face_hi, REPAIRED_PATCH_GAP)
     shares = []
     for face, unk in ((face_lo, unknown_lo), (face_hi, unknown_hi)):
         known = np.maximum(c.bins - unk.sum(1), 0)

@@ -67,6 +67,17 @@ def covers(whole: ObjectFrame, part: ObjectFrame, tolerance: float = COVER_TOLER
     return bool(np.all(np.sort(whole.extents)[::-1] >= np.sort(part.extents)[::-1] - tolerance))
 
 
+def along_part_axes(whole: ObjectFrame, wide: ObjectModel, part: ObjectFrame) -> ObjectFrame:
+    """On noisy views: ``whole`` (fitted on the earlier view ``wide``) refitted along the axes of
+    ``part`` (o_t(g)-W's frame, seen closer: finer pixels, less depth noise) when both have axes
+    (neither round). From higher up, a square ring's noisy outline tipped its whole frame 12-33 deg
+    off its sides on 9 of 30 InsertPeg-v2 choices, where o_t(g)-W's stayed within 8 deg; the
+    ring must go on within 9 deg."""
+    if whole.period_deg is None or part.period_deg is None or whole.circle or part.circle:
+        return whole
+    return ObjectFrame.from_model(wide, axes_deg=float(np.degrees(np.arctan2(part.major[1], part.major[0]))) % 90.0)
+
+
 def _sides(model: ObjectModel, center: np.ndarray, axis: np.ndarray, width: float):
     """(lo, hi, lo_own, hi_own): the model's extent along ``axis`` from ``center`` and whether each
     end is the object's own (:func:`.object_frame.own_ends`, for an object ``width`` wide)."""
@@ -132,8 +143,10 @@ def look_back(render: Callable[[int], object], target_id: int, robot_ids: np.nda
         wide = ObjectModel.before_grasp(view, seg, robot_ids, tcp, stability)
         if wide.complete:
             whole = ObjectFrame.from_model(wide)
-            if not wide.robust or covers(whole, frame):
+            if not wide.robust:
                 return whole, int(k)
+            if covers(whole, frame):
+                return along_part_axes(whole, wide, frame), int(k)
             continue  # a noisy view's "whole" object smaller than the part o_t(g)-W saw: not whole
         if elongated:
             others.append(wide)

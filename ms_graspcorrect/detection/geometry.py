@@ -19,6 +19,11 @@ import open3d as o3d
 from ms_graspcorrect.cameras import CameraFrame
 
 
+#: On a repaired view, how far (px) the segmenter's mask may lie from an occluder or the image's
+#: border and still be cut off by it (a segmenter's boundary wanders by a pixel or two).
+REPAIRED_GAP_PX = 2
+
+
 class EmptyMaskError(ValueError):
     """The target is not visible: its mask covers (almost) nothing."""
 
@@ -48,6 +53,19 @@ class ObjectView:
             raw = np.isin(frame.raw_segmentation[b], np.unique(frame.segmentation[b][mask])) | mask
         return cls(frame.rgb[b], frame.depth[b], mask, frame.intrinsic[b], frame.extrinsic[b],
                    repaired=frame.measured is not None, raw_mask=raw)
+
+    def near_outline(self, mask: np.ndarray) -> np.ndarray:
+        """(H, W) bool: the pixels next to ``mask`` that tell whether something cuts it off: on an
+        exact view its 8-neighbours; on a repaired one, also those within ``REPAIRED_GAP_PX`` of
+        the segmenter's mask before the repair (InsertPeg-v2: a ring whose pixels beside the
+        finger the repair had cleared read as whole, and its re-grasp was aimed up to 36 mm off)."""
+        import cv2
+
+        near = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+        if self.repaired and self.raw_mask is not None:
+            k = np.ones((2 * REPAIRED_GAP_PX + 1,) * 2, np.uint8)
+            near |= cv2.dilate(self.raw_mask.astype(np.uint8), k).astype(bool)
+        return near
 
     def backproject(self, uv: np.ndarray, depth: np.ndarray | None = None) -> np.ndarray:
         """World points (N, 3) of pixels ``uv`` (N, 2) (x, y: column and row indices) at their depth

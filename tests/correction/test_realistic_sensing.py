@@ -42,7 +42,8 @@ def test_repair_fills_holes_on_the_surface_and_drops_outliers_from_the_mask():
     assert out.depth[0, 1, 1] == 0.0 and (out.segmentation[0, 0:4, 0:4] == 3).all()  # the robot as it was
     assert (out.segmentation[0] == 1).sum() == (seg == 1).sum()  # the ground is not an object
     conf = target_confidence(out, 7)
-    assert conf["pixels"] == 144 and conf["valid"] == pytest.approx(1 - 4 / 144, abs=1e-3)
+    assert conf["pixels"] == 144 and conf["measured"] == pytest.approx(1 - 4 / 144, abs=1e-3)
+    assert conf["valid"] == 1.0  # the hole filled: the hook has depth for all of it
     assert conf["inliers"] == pytest.approx(1 - 1 / 144, abs=1e-3)  # the flying pixel
     assert conf["confidence"] == pytest.approx(conf["valid"] * conf["inliers"], abs=1e-3)
     assert target_confidence(out, 99)["confidence"] == 0.0  # not seen at all
@@ -249,3 +250,86 @@ def test_a_cut_off_view_of_outline_only_is_scored_without_error():
     pose[:3, 3] = model.points.mean(0)
     a = assess(model, pose[None], 0.04)  # an empty inside once failed with a zero-size reduction
     assert len(a.stable) == 1
+
+
+def test_a_noisy_outlines_short_gaps_count_as_touched_but_its_end_does_not():
+    from ms_graspcorrect.correction.stability import _fill_gaps
+
+    touch = np.array([[1, 1, 0, 1, 1, 1, 1, 1],   # one bin dropped inside: filled
+                      [1, 0, 0, 1, 1, 1, 1, 1],   # two: filled
+                      [1, 0, 0, 0, 1, 1, 1, 1],   # three: a real gap, kept
+                      [0, 0, 1, 1, 1, 1, 0, 0]], bool)  # past the object's ends: kept
+    out = _fill_gaps(touch, 2)
+    assert out[0].all() and out[1].all()
+    assert (out[2] == touch[2]).all() and (out[3] == touch[3]).all()
+
+
+def test_a_repaired_views_faces_give_its_axes_past_a_straight_bleed_and_a_disc_has_none():
+    from dataclasses import replace
+
+    from ms_graspcorrect.correction.object_frame import _tangent_axes
+    from ms_graspcorrect.correction.stability import ObjectModel
+
+    from .synthetic_view import box_view
+
+    view = box_view(0.055, 0.055, 0.02, yaw_deg=20.0, hole=0.0286)
+    mask, depth = view.mask.copy(), view.depth.copy()
+    ys, xs = np.nonzero(mask)
+    k = int(np.argmax(xs + ys))  # a corner; from it a straight spur 7 px wide, 31 deg off the sides
+    for t in range(1, 25):
+        for w in range(-3, 4):
+            mask[int(ys[k] + 0.6 * t + w), int(xs[k] + t)] = True
+            depth[int(ys[k] + 0.6 * t + w), int(xs[k] + t)] = depth[ys[k], xs[k]]
+    ring = replace(ObjectModel.from_view(replace(view, mask=mask, depth=depth)), robust=True)
+    assert abs((_tangent_axes(ring) - 20.0 + 45) % 90 - 45) < 2.0  # a mean of all faces' directions read 3.3 deg off
+    disc = replace(ObjectModel.from_view(box_view(0.055, 0.055, 0.09, disc=True)), robust=True)
+    assert _tangent_axes(disc) is None
+
+
+def test_a_noisy_whole_view_takes_its_axes_from_the_nearer_part_view():
+    from dataclasses import replace
+
+    from ms_graspcorrect.correction.object_frame import ObjectFrame
+    from ms_graspcorrect.correction.stability import ObjectModel
+    from ms_graspcorrect.correction.wide_view import along_part_axes
+
+    from .synthetic_view import box_view
+
+    def frame(model):
+        f = ObjectFrame.from_model(model)
+        return f, float(np.degrees(np.arctan2(f.major[1], f.major[0]))) % 90.0
+
+    wide = replace(ObjectModel.from_view(box_view(0.055, 0.055, 0.02, yaw_deg=20.0, hole=0.0286)), robust=True)
+    whole, _ = frame(wide)
+    part, part_deg = frame(ObjectModel.from_view(box_view(0.055, 0.055, 0.02, yaw_deg=32.0, hole=0.0286)))
+    refit = along_part_axes(whole, wide, part)
+    refit_deg = float(np.degrees(np.arctan2(refit.major[1], refit.major[0]))) % 90.0
+    assert abs(refit_deg - part_deg) < 0.5 and abs(refit_deg - 32.0) < 1.0
+    assert np.all(refit.extents >= whole.extents - 1e-6)  # the same points, along turned axes: no smaller
+    mug = ObjectFrame.from_model(replace(ObjectModel.from_view(box_view(0.055, 0.055, 0.09, disc=True)), robust=True))
+    assert along_part_axes(mug, wide, part) is mug and along_part_axes(whole, wide, mug) is whole  # round: as it was
+
+
+def test_a_repaired_views_rim_is_found_past_a_dropout_and_a_handle_is_one_sided():
+    from dataclasses import replace
+
+    from ms_graspcorrect.correction.object_frame import _one_sided, _rim_circle
+    from ms_graspcorrect.correction.stability import ObjectModel
+
+    from .synthetic_view import box_view
+
+    view = box_view(0.055, 0.055, 0.09, disc=True, handle=0.02)
+    h, w = view.mask.shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    deg = np.degrees(np.arctan2(-(yy - h / 2), xx - w / 2))
+    rim_px = 0.0275 * 220.0 / (0.35 - 0.09)  # the rim's radius in pixels (box_view's camera)
+    dropout = (np.abs((deg - 200 + 180) % 360 - 180) < 17.5) & (np.hypot(yy - h / 2, xx - w / 2) > 0.8 * rim_px)
+    # 35 deg of the rim's outer band lost (a shiny glaze)
+    mug = ObjectModel.from_view(replace(view, mask=view.mask & ~dropout))
+    assert _rim_circle(mug) is None  # the exact view's rule: no gap over 25 deg
+    found = _rim_circle(replace(mug, robust=True))
+    assert found is not None and abs(found[1] - 0.0275) < 0.002
+    a = np.radians(np.r_[np.linspace(-20, 20, 9)])
+    assert _one_sided(np.c_[np.cos(a), np.sin(a)])  # a handle: one side
+    corners = np.radians([45, 135, 225, 315])
+    assert not _one_sided(np.c_[np.cos(corners), np.sin(corners)])  # a square's corners: all round
