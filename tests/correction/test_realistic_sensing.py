@@ -333,3 +333,34 @@ def test_a_repaired_views_rim_is_found_past_a_dropout_and_a_handle_is_one_sided(
     assert _one_sided(np.c_[np.cos(a), np.sin(a)])  # a handle: one side
     corners = np.radians([45, 135, 225, 315])
     assert not _one_sided(np.c_[np.cos(corners), np.sin(corners)])  # a square's corners: all round
+
+
+def test_a_mugs_second_look_that_loses_its_rim_registers_instead_of_turning_it_round():
+    """The mug has not moved; at the second look a dropout of 90 deg costs its rim circle. Its
+    frames are then of two kinds (a rim's centre, a rectangle's about rim and handle): compared,
+    they read a move of millimetres and a turn of about 150 deg (the exact views' rule, shown for
+    contrast); on a repaired view its points are registered instead and read no move."""
+    from dataclasses import replace
+
+    from ms_graspcorrect.correction.look_again import object_move
+    from ms_graspcorrect.correction.object_frame import ObjectFrame
+    from ms_graspcorrect.correction.stability import ObjectModel
+
+    from .synthetic_view import box_view
+
+    view = box_view(0.055, 0.055, 0.09, disc=True, handle=0.02)
+    before = ObjectFrame.from_model(replace(ObjectModel.from_view(view), robust=True))
+    assert before.circle and before.polarity  # a mug: its rim and its handle
+    h, w = view.mask.shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    deg = np.degrees(np.arctan2(-(yy - h / 2), xx - w / 2))
+    rim_px = 0.0275 * 220.0 / (0.35 - 0.09)
+    dropout = (np.abs((deg - 200 + 180) % 360 - 180) < 45) & (np.hypot(yy - h / 2, xx - w / 2) > 0.8 * rim_px)
+    now = ObjectModel.from_view(replace(view, mask=view.mask & ~dropout))
+    look = dict(frame=before, whole=True)
+    shift, turn, how = object_move(look, now)  # the exact views' rule: the two frames compared
+    assert how == "frames" and not ObjectFrame.from_model(now).circle
+    assert 1000 * np.linalg.norm(shift) > 5 and abs(turn) > 90  # a move that did not happen
+    shift, turn, how = object_move(look, replace(now, robust=True))
+    assert how == "registered: frames differ"
+    assert 1000 * np.linalg.norm(shift) < 1.5 and abs(turn) < 2
