@@ -7,9 +7,9 @@ frame from the choice, and the exact frame the hand camera rendered. Then, offli
 object's move again from the exact frame and from ``--draws`` fresh noise draws of it (repaired,
 as the hook sees them), against the same earlier frame, and counts the noisy looks that:
 
-- agree with the exact one (within 3 mm and 5 deg), or measure a move where the exact one does not
-  (or none where it does), or differ by more;
-- find no fit at all (the registration refused), where the exact look found one.
+- agree with the exact one (within 3 mm and 5 deg), differ by more, or differ in turn by more
+  than 20 deg (turns compared mod 360: a square's turns 90 deg apart count as off);
+- find no fit, or do not see the object, on either frame ("other", by which).
 
 Both are measured by the rules the hook applies to repaired views (the earlier frame was seen
 through the noise, so the exact frame's stricter fit would compare it with a noisy one).

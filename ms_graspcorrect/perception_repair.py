@@ -23,8 +23,8 @@ frames are imperfect (:class:`PerceptionConfig`, on by default under realistic s
    the back-projected points stay on the object's surface.
 
 What was measured is kept (``CameraFrame.measured``) so that :func:`target_confidence` can say how
-much of the target the camera saw: the fraction of its mask with measured depth, times the
-fraction that was not an outlier. Below ``min_confidence`` the hook looks at up to ``retries``
+much of the target the hook has to judge on: the fraction of its mask with depth once repaired
+(measured, or filled), times the fraction that was not an outlier. Below ``min_confidence`` the hook looks at up to ``retries``
 earlier frames (a segmenter that misses the target on one frame often finds it on the next), and
 when none reaches it keeps the policy's grasp
 (it does not correct on data it cannot judge) and says so in the record.

@@ -282,11 +282,11 @@ def _face_axes(model: ObjectModel, rect_deg: float, min_gain: float = 1.3, bin_m
 
 
 def _tangent_axes(model: ObjectModel, window_deg: float = 10.0, min_share: float = 0.5) -> float | None:
-    """On a repaired view: the angle (deg, mod 90) its straight faces run at, or ``None`` where
-    too few of them agree (under ``min_share`` of the straight outline within ``window_deg`` of
-    the commonest direction: a round outline). The commonest direction (mod 90) is found on a
-    1 deg histogram smoothed over the window, then refined by the circular mean of the directions
-    within it, so a straight bleed off one side does not pull it. A noisy earlier frame, seen from
+    """On a repaired view: the angle (deg, in (-45, 45], a turn mod 90) its straight faces run at,
+    or ``None`` where too few of them agree (under ``min_share`` of the straight outline within
+    ``window_deg`` of the commonest direction: a round outline). The commonest direction (mod 90)
+    is found on a 1 deg histogram smoothed over +-``window_deg`` / 2, then refined by the circular
+    mean of the directions within ``window_deg`` of it, so a straight bleed off one side does not pull it. A noisy earlier frame, seen from
     higher up, tipped a square ring's minimum-area rectangle 12-33 deg off its sides (9 of 30
     InsertPeg-v2 choices; the ring must go on within 9 deg)."""
     t = model.tangent[model.edge & model.straight]
