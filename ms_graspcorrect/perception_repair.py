@@ -24,10 +24,10 @@ frames are imperfect (:class:`PerceptionConfig`, on by default under realistic s
 
 What was measured is kept (``CameraFrame.measured``) so that :func:`target_confidence` can say how
 much of the target the hook has to judge on: the fraction of its mask with depth once repaired
-(measured, or filled), times the fraction that was not an outlier. Below ``min_confidence`` the hook looks at up to ``retries``
-earlier frames (a segmenter that misses the target on one frame often finds it on the next), and
-when none reaches it keeps the policy's grasp
-(it does not correct on data it cannot judge) and says so in the record.
+(measured, or filled), times the fraction that was not an outlier. Below ``min_confidence`` the
+hook looks at up to ``retries`` earlier frames (a segmenter that misses the target on one frame
+often finds it on the next), and when none reaches it keeps the policy's grasp (it does not
+correct on data it cannot judge) and says so in the record.
 
 The steps are for imperfect frames; they are not run on the simulator's exact ones.
 """

@@ -87,8 +87,8 @@ def object_move(look: dict, model: ObjectModel) -> tuple[np.ndarray, float, str]
 
 #: On repaired views (both looks through a noisy camera, the earlier one from higher up), the
 #: registration's fit may be looser: rms up to 4 mm with 70 % of the points within 4 mm (exact
-#: views: 2.5 mm and 85 %). On InsertPeg-v2 a ring's registration on noisy views failed in 9 of 27
-#: second looks (rms 2.7-3.6 mm where the exact fit was 1.4-2.5), and 7 of those 9 episodes failed.
+#: views: 2.5 mm and 85 %). On InsertPeg-v2 a ring's registration on noisy views failed in 8 of 27
+#: second looks (rms 2.6-5.5 mm), and 7 of those 8 episodes failed (docs/sensing.md, item 6).
 REPAIRED_MAX_RMS = 0.004
 REPAIRED_MIN_INLIERS = 0.7
 

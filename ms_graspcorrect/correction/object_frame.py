@@ -217,13 +217,10 @@ def _handle_direction(model: ObjectModel, center: np.ndarray, radius: float, bey
     xy = model.points[model.edge, :2].astype(np.float64) - center
     d = np.linalg.norm(xy, axis=1)
     out = xy[d > beyond * radius] / d[d > beyond * radius, None]
-    if len(out) < min_points:
+    if len(out) < min_points or not _one_sided(out, max_spread_deg):
         return None
     mean = out.mean(0)
-    r = float(np.linalg.norm(mean))
-    if r <= 0 or math.degrees(math.sqrt(max(-2 * math.log(min(r, 1.0)), 0.0))) > max_spread_deg:
-        return None
-    return mean / r
+    return mean / np.linalg.norm(mean)
 
 
 def outline_solidity(xy: np.ndarray, cell: float = 0.001, close_px: int = 3) -> float:
@@ -286,9 +283,10 @@ def _tangent_axes(model: ObjectModel, window_deg: float = 10.0, min_share: float
     or ``None`` where too few of them agree (under ``min_share`` of the straight outline within
     ``window_deg`` of the commonest direction: a round outline). The commonest direction (mod 90)
     is found on a 1 deg histogram smoothed over +-``window_deg`` / 2, then refined by the circular
-    mean of the directions within ``window_deg`` of it, so a straight bleed off one side does not pull it. A noisy earlier frame, seen from
-    higher up, tipped a square ring's minimum-area rectangle 12-33 deg off its sides (9 of 30
-    InsertPeg-v2 choices; the ring must go on within 9 deg)."""
+    mean of the directions within ``window_deg`` of it, so a straight bleed off one side does not
+    pull it. A noisy earlier frame, seen from higher up, tipped a square ring's minimum-area
+    rectangle 12-33 deg off its sides (9 of 30 InsertPeg-v2 choices; the ring must go on within
+    9 deg)."""
     t = model.tangent[model.edge & model.straight]
     if len(t) < 12:
         return None
