@@ -10,14 +10,28 @@ has it (mm, along the wall (TCP x), across it (TCP y, the closing axis), depth (
 error (deg, modulo its 90 deg symmetry) three steps after the correction's jaws closed (twelve
 after a kept grasp's close), and the success; then how many re-grasps hold the ring within 2.5 mm
 in the hand's plane and how many episodes succeed. docs/results.md (InsertPeg-v2) and docs/history/results_rounds_1-8.md ("Eighth round") quote it.
+
+Under realistic sensing it also tells where the error comes from (docs/results.md, "Realistic
+sensing", fourth round): ``--truth frame`` hands the hook the ring's true centre and axes in
+place of the whole view's frame, ``--truth look`` the ring's true move at the second look in
+place of the measured one (diagnostics only: the hook never reads the simulator's poses), and a
+last table counts successes by how far along the wall the ring sits in the hand:
+
+    .venv/bin/python benchmarks/ring_in_hand.py --condition with-realistic --seeds 0-9 1000-1009 2000-2009
+    .venv/bin/python benchmarks/ring_in_hand.py --condition with-realistic --truth look --seeds 0-9 1000-1009 2000-2009
 """
 
 from __future__ import annotations
 
 import argparse
+from collections import Counter
+from dataclasses import replace
 
 import numpy as np
 import torch
+
+from ms_graspcorrect.correction import hook as hook_module
+from ms_graspcorrect.correction import look_again
 
 from ms_graspcorrect.baselines.policies import load_policy
 from ms_graspcorrect.tasks.stock import grasp_spec
@@ -38,6 +52,32 @@ def _ring_error(tcp: np.ndarray, ring: np.ndarray, planned: np.ndarray) -> list[
     return [round(float(v), 1) for v in d] + [round(float((yaw(now) - yaw(planned) + 45) % 90 - 45), 1)]
 
 
+def plant_truth(kinds: list[str], ring_at_reset, ring_now) -> None:
+    """Replace the hook's measured frame (``"frame"``: centre and axes of the whole view) and the
+    second look's measured move (``"look"``) by the ring's true ones (``ring_at_reset()``,
+    ``ring_now()``: its pose (4, 4) at reset and now)."""
+    look_back = hook_module.look_back
+
+    def true_frame(*a, **kw):
+        frame, k = look_back(*a, **kw)
+        ring = ring_at_reset()
+        yaw = np.arctan2(ring[1, 0], ring[0, 0])
+        axes = [np.array([np.cos(yaw + q * np.pi / 2), np.sin(yaw + q * np.pi / 2)]) for q in range(4)]
+        major = max(axes, key=lambda m: float(m @ frame.major)) if frame.period_deg is not None else frame.major
+        return replace(frame, center=ring[:2, 3].copy(), major=major), k
+
+    def true_move(look, model):
+        now, ring = ring_now(), ring_at_reset()
+        move = now @ np.linalg.inv(ring)
+        c = np.asarray(look["frame"].center)
+        return move[:2, :2] @ c + move[:2, 3] - c, float(np.degrees(np.arctan2(move[1, 0], move[0, 0]))), "true move"
+
+    if "frame" in kinds:
+        hook_module.look_back = true_frame
+    if "look" in kinds:
+        look_again.object_move = true_move
+
+
 def seeds_of(specs: list[str]) -> list[int]:
     out = []
     for s in specs:
@@ -51,18 +91,24 @@ def main() -> None:
     p.add_argument("--condition", default="with")
     p.add_argument("--policy", default="expert")
     p.add_argument("--seeds", nargs="+", default=["0-9"])
+    p.add_argument("--truth", nargs="*", default=[], choices=["frame", "look"],
+                   help="diagnostics: the ring's true frame and/or second-look move in place of the measured ones")
     args = p.parse_args()
     env = make_env(TASK, max_episode_steps=episode_steps(TASK))
     u = env.unwrapped
     hook = hook_for(env, args.condition)
     policy = load_policy(args.policy, hook, TASK)
+    at_reset = {}
+    plant_truth(args.truth, lambda: at_reset["ring"], lambda: _matrix(u.ring.pose))
     held, regrasps, wins, n = 0, 0, 0, 0
+    by_along = Counter()  # (|along| mm, rounded down, at most 4; success) of re-grasps on the planned wall
     print("| seed | outcome | ring in hand - planned (mm: along, across, depth; deg) | success |")
     print("|---|---|---|---|")
     for seed in seeds_of(args.seeds):
         obs, _ = hook.reset(seed=seed, options=dict(reconfigure=True))
         policy.reset(seed)
-        planned = np.linalg.inv(_matrix(grasp_spec(u).reference_grasp())) @ _matrix(u.ring.pose)
+        at_reset["ring"] = _matrix(u.ring.pose)
+        planned = np.linalg.inv(_matrix(grasp_spec(u).reference_grasp())) @ at_reset["ring"]
         outcome, error, measure_at, info = None, None, None, {}
         for t in range(episode_steps(TASK) + 30):
             action = torch.zeros(1, 8) if hook.correcting.any() else policy.act(obs)
@@ -80,9 +126,14 @@ def main() -> None:
         if outcome == "corrected" and error is not None:
             regrasps += 1
             held += float(np.hypot(error[0], error[1])) <= 2.5
+            if abs(error[1]) < 5:  # on the wall the plan has (not the far one: 40 mm across)
+                by_along[(min(int(abs(error[0])), 4), ok)] += 1
         print(f"| {seed} | {outcome} | {error} | {ok} |", flush=True)
-    print(f"\n{args.condition}: {wins} of {n} succeed; {held} of {regrasps} re-grasps hold the ring within 2.5 mm "
-          "(in the hand's plane) of where the plan has it")
+    print(f"\n{args.condition}{' with the true ' + ' and '.join(args.truth) if args.truth else ''}: {wins} of {n} "
+          f"succeed; {held} of {regrasps} re-grasps hold the ring within 2.5 mm (in the hand's plane) of where the plan has it")
+    print("\n| ring along the wall, off the plan (mm) | 0-1 | 1-2 | 2-3 | 3-4 | 4+ |\n|---|---|---|---|---|---|")
+    print("| re-grasps on the planned wall that succeed | " + " | ".join(
+        f"{by_along[(b, True)]} of {by_along[(b, True)] + by_along[(b, False)]}" for b in range(5)) + " |")
     hook.close()
 
 

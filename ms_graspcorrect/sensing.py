@@ -239,16 +239,22 @@ class Sensor:
         """Start episode ``seed`` (an integer >= 0): its noise no longer depends on earlier calls."""
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError(f"Sensor.reset seed must be an integer >= 0; got {seed!r}")
-        self._episode, self._calls = int(seed), 0
+        self._episode, self._calls, self._aside = int(seed), 0, 0
 
-    def see(self, frame: CameraFrame) -> CameraFrame:
+    def see(self, frame: CameraFrame, aside: bool = False) -> CameraFrame:
         """``frame`` as the modelled camera and segmenter give it (a new frame; ``frame`` itself in
-        ``"exact"`` mode). The robot's pixels keep their exact id and depth."""
+        ``"exact"`` mode). The robot's pixels keep their exact id and depth. ``aside``: from a
+        stream of its own (seeded by the episode, the main calls so far and its own count), so that
+        extra looks leave the noise of every later main call as it was."""
         c = self.config
         if c.mode == "exact":
             return frame
-        rng = np.random.default_rng([c.seed, self._episode, self._calls])
-        self._calls += 1
+        if aside:
+            rng = np.random.default_rng([c.seed, self._episode, self._calls, 1, self._aside])
+            self._aside += 1
+        else:
+            rng = np.random.default_rng([c.seed, self._episode, self._calls])
+            self._calls += 1
         depth, seg = np.empty_like(frame.depth), np.empty_like(frame.segmentation)
         for b in range(len(frame.depth)):
             depth[b] = noisy_depth(frame.depth[b], frame.rgb[b], frame.intrinsic[b], c, rng)

@@ -178,6 +178,19 @@ def test_exact_mode_seeding_and_inputs(scene):
     assert out.depth.shape == two.depth.shape and (out.depth[0] != out.depth[1]).mean() > 0.5
 
 
+
+def test_a_look_aside_leaves_the_noise_of_later_frames_as_it_was(scene):
+    frame = scene["frame"]
+    a, b = sensor(scene, seed=3), sensor(scene, seed=3)
+    first = a.see(frame)
+    assert (b.see(frame).depth == first.depth).all()
+    extra = b.see(frame, aside=True)  # an extra look: its own noise, not the main stream's
+    assert (extra.depth != first.depth).mean() > 0.5
+    assert (b.see(frame, aside=True).depth != extra.depth).mean() > 0.5  # the side stream draws afresh too
+    fa, fb = a.see(frame), b.see(frame)
+    assert (fa.depth == fb.depth).all() and (fa.segmentation == fb.segmentation).all()
+
+
 @pytest.mark.parametrize("field, value", [("mode", "noisy"), ("baseline_m", 0.0), ("subpixel", -0.1),
                                           ("edge_dropout", 1.5), ("bleed_px", 1.5), ("seed", -1), ("shadow", "yes"),
                                           ("holes", float("nan")), ("max_depth_m", 0.02), ("dark_below", 0.99)])

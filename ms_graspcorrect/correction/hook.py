@@ -357,9 +357,9 @@ class GraspCorrect(gym.Wrapper):
     def _whole_view(self, b: int, rec: CorrectionRecord, model: ObjectModel, target_id: int, tcp: np.ndarray):
         """The object's frame, from earlier frames too where o_t(g)-W cuts the object off (:mod:`.wide_view`)."""
         w, shadow = rec.pre_frame_steps, self.config.pre_frame == "shadow"
-        frame, k = look_back(lambda k: self.eyes.see(frame_steps_back(self.env, self.snapshots, self.twin, b, shadow, w + k)),
-                             target_id, robot_segmentation_ids(self.env), tcp, model, min_pixels=self.config.min_pixels,
-                             stability=self.config.stability)
+        see = lambda k, aside=False: self.eyes.see(frame_steps_back(self.env, self.snapshots, self.twin, b, shadow, w + k), aside=aside)  # noqa: E731
+        frame, k = look_back(see, target_id, robot_segmentation_ids(self.env), tcp, model, min_pixels=self.config.min_pixels,
+                             stability=self.config.stability, extra=lambda k: see(k, aside=True))
         rec.whole_view_steps = None if k is None else w + k
         return frame
 

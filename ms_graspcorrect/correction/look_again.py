@@ -78,9 +78,18 @@ def object_move(look: dict, model: ObjectModel) -> tuple[np.ndarray, float, str]
     before, now = look["frame"], ObjectFrame.from_model(model)
     whole = (model.complete or now.measurable) and (look["whole"] or before.measurable)
     differ = whole and model.robust and before.circle != now.circle
+    fit = dict(max_rms=REPAIRED_MAX_RMS, min_inliers=REPAIRED_MIN_INLIERS) if model.robust else {}
+    axes = not (before.circle or now.circle) and before.period_deg is not None and now.period_deg is not None
+    if model.robust and REPAIRED_TURN_START and axes:
+        # The turn of the axes, ends not told apart (a noisy frame can flip a charger's polarity:
+        # a start 180 deg round passed the fit and carried its re-grasp round), when it is small.
+        period = min(before.period_deg, now.period_deg)
+        turn = float(np.degrees(np.arctan2(now.major[1], now.major[0]) - np.arctan2(before.major[1], before.major[0])))
+        turn = (turn + period / 2) % period - period / 2
+        if abs(turn) <= REPAIRED_MAX_START_DEG:
+            fit["turn_hint"] = turn
     if whole and not differ:
         return (*object_motion(before, now), "frames")
-    fit = dict(max_rms=REPAIRED_MAX_RMS, min_inliers=REPAIRED_MIN_INLIERS) if model.robust else {}
     moved = registered_motion(before, model, **fit) if (look["whole"] or before.measurable) else None
     return None if moved is None else (*moved, "registered: frames differ" if differ else "registered")
 
@@ -91,15 +100,27 @@ def object_move(look: dict, model: ObjectModel) -> tuple[np.ndarray, float, str]
 #: second looks (rms 2.6-5.5 mm), and 7 of those 8 episodes failed (docs/sensing.md, item 6).
 REPAIRED_MAX_RMS = 0.004
 REPAIRED_MIN_INLIERS = 0.7
+#: On repaired views of an object with axes (not round, no rim), the registration is run again
+#: from the turn between the two looks' frames. From no turn, a noisy ring's fit stalled short of
+#: its turn (the top face's points slide along each other: 7.4 deg read as 5.2, 11.2 as 4.8); from
+#: the frames' turn (itself up to 7.6 deg off) it came within 2.9 deg of the truth on 28 second
+#: looks of InsertPeg-v2 (mean 1.1 deg, against 2.4 from no turn) and the grasp point within
+#: 1.3 mm (1.7) of where the ring took it.
+REPAIRED_TURN_START = True
+#: ... from a turn of at most this (deg): an object the approach pushes turns a few degrees (the
+#: ring up to 11), and the frames' turn was up to 7.6 deg off.
+REPAIRED_MAX_START_DEG = 30.0
 
 
-def register_2d(src: np.ndarray, dst: np.ndarray, iterations: int = 30, inlier: float = 0.004):
+def register_2d(src: np.ndarray, dst: np.ndarray, iterations: int = 30, inlier: float = 0.004,
+                start: tuple[np.ndarray, np.ndarray] | None = None):
     """Rigid 2-D ICP: (R (2, 2), t (2,), rms, inlier share) with ``R @ src + t`` onto ``dst``
-    (nearest neighbours with SciPy's cKDTree, Kabsch on the pairs within ``inlier`` m)."""
+    (nearest neighbours with SciPy's cKDTree, Kabsch on the pairs within ``inlier`` m), from
+    ``start`` (R, t; default: none)."""
     from scipy.spatial import cKDTree
 
     tree = cKDTree(dst)
-    r, t = np.eye(2), np.zeros(2)
+    r, t = (np.eye(2), np.zeros(2)) if start is None else (np.asarray(start[0], float), np.asarray(start[1], float))
     for _ in range(iterations):
         moved = src @ r.T + t
         d, j = tree.query(moved)
@@ -117,17 +138,29 @@ def register_2d(src: np.ndarray, dst: np.ndarray, iterations: int = 30, inlier: 
 
 
 def registered_motion(before, model: ObjectModel, max_rms: float = 0.0025,
-                      min_inliers: float = 0.85) -> tuple[np.ndarray, float] | None:
+                      min_inliers: float = 0.85, turn_hint: float | None = None) -> tuple[np.ndarray, float] | None:
     """The object's move (shift of ``before.center`` (2,), turn deg) from its whole frame
     ``before`` (:class:`~.object_frame.ObjectFrame`, with its points) to a view ``model`` that
     sees a part of it: what is seen now, registered onto the points seen then (2-D ICP); ``None``
     when it does not fit (rms over ``max_rms`` or under ``min_inliers`` of the points within 4 mm).
     A ring's near wall hidden by a finger at the second look left 10 of 15 re-grasps on
-    InsertPeg-v2's development seeds following nothing, where the ring had moved 6-12 mm."""
+    InsertPeg-v2's development seeds following nothing, where the ring had moved 6-12 mm.
+
+    ``turn_hint`` (deg; on noisy views, the turn between the two frames' axes): the fit is run
+    again from that turn, holding where the first fit put what is seen now, and that fit is taken
+    when it passes (see :data:`REPAIRED_TURN_START`)."""
     if before.points is None or len(model.points) < 20:
         return None
     # now -> then, inverted: then -> now, ``p -> r p + t``
-    r, t, rms, share = register_2d(model.points[:, :2].astype(np.float64), np.asarray(before.points, dtype=np.float64))
+    src, dst = model.points[:, :2].astype(np.float64), np.asarray(before.points, dtype=np.float64)
+    r, t, rms, share = register_2d(src, dst)
+    if turn_hint is not None:
+        a = np.radians(-turn_hint)
+        r0 = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        mid = src.mean(0)
+        r2, t2, rms2, share2 = register_2d(src, dst, start=(r0, r @ mid + t - r0 @ mid))
+        if rms2 <= max_rms and share2 >= min_inliers:
+            r, t, rms, share = r2, t2, rms2, share2
     if rms > max_rms or share < min_inliers:
         return None
     r_inv, t_inv = r.T, -r.T @ t

@@ -46,13 +46,14 @@ class HookEyes:
         seed = seed[0] if isinstance(seed, (list, tuple)) and len(seed) == 1 else seed
         self._sensor.reset(int(seed) if isinstance(seed, int) and seed >= 0 else episode)
 
-    def see(self, frame: CameraFrame | None) -> CameraFrame | None:
-        """``frame`` as the hook sees it (``frame`` itself when exact; ``None`` stays ``None``)."""
+    def see(self, frame: CameraFrame | None, aside: bool = False) -> CameraFrame | None:
+        """``frame`` as the hook sees it (``frame`` itself when exact; ``None`` stays ``None``);
+        ``aside``: its noise from the sensor's side stream (:meth:`~ms_graspcorrect.sensing.Sensor.see`)."""
         if frame is None or self.exact:
             return frame
         if self._sensor is None:
             raise RuntimeError("HookEyes.see before reset: the sensor is seeded per episode")
-        frame = self._sensor.see(frame)
+        frame = self._sensor.see(frame, aside=aside)
         return repair_frame(frame, self._keep, self.perception, self._ground) if self.repairs else frame
 
     def pre_grasp(self, env, snapshots, twin, b: int, shadow: bool, target_id: int) -> tuple[int, tuple, dict | None]:

@@ -13,6 +13,11 @@ with o_t(g)-W (the object did not move in between: o_t(g)-W's points project int
 fits the object's frame there. The stability model still scores the grasp on o_t(g)-W (closer, in
 finer detail); only the frame comes from the whole view. Everything is rendered from real frames
 of the episode (snapshots the hook keeps anyway); nothing is read from the simulator's poses.
+
+On noisy (repaired) views one frame's reading is not trusted alone: whether the object is a round
+body with a rim and a handle is voted on by o_t(g)-W and the two frames before it
+(:func:`voted_frame`), and a whole view's centre is the mean over it and the two frames before it
+that see the object whole too (:func:`pooled`).
 """
 
 from __future__ import annotations
@@ -78,6 +83,92 @@ def along_part_axes(whole: ObjectFrame, wide: ObjectModel, part: ObjectFrame) ->
     return ObjectFrame.from_model(wide, axes_deg=float(np.degrees(np.arctan2(part.major[1], part.major[0]))) % 90.0)
 
 
+#: On noisy views, a whole view's frame is averaged with those of the frames this many steps
+#: further back that see the object whole too: each frame's noise is its own. A ring's centre
+#: along its wall came 1.58 mm off the truth on average from one frame, 1.27 pooled (InsertPeg-v2,
+#: 14 choices); the ring's hole clears its spoke by 1.8 mm a side.
+REPAIRED_POOL_STEPS = (1, 2)
+
+
+def _views_back(render: Callable[[int], object], steps, model: ObjectModel, target_id: int, min_pixels: int,
+                min_agreement: float):
+    """(step, view, segmentation) of the target in each frame ``render(step)``, ``steps`` in order,
+    that shows at least ``min_pixels`` of it; it stops at a frame that is missing or into whose
+    mask ``model``'s points do not fall (:func:`agreement`: the object moved)."""
+    for step in steps:
+        shot = render(int(step))
+        if shot is None:
+            return
+        seg = shot.segmentation[0]
+        mask = seg == target_id
+        if int(mask.sum()) < min_pixels:
+            continue
+        view = ObjectView.from_frame(shot, mask)
+        if agreement(model, view) < min_agreement:
+            return
+        yield int(step), view, seg
+
+
+def pooled(render: Callable[[int], object], k: int, whole: ObjectFrame, model: ObjectModel, part: ObjectFrame,
+           target_id: int, robot_ids: np.ndarray, tcp: np.ndarray, min_pixels: int, min_agreement: float,
+           stability=None, steps=REPAIRED_POOL_STEPS) -> ObjectFrame:
+    """``whole`` (fitted on the noisy frame ``k`` steps back) with its centre the mean of its own
+    and those of the frames ``steps`` further back that also see the object whole, where o_t(g)-W
+    (``model``, its frame ``part``) saw it, and its points all of theirs (the second look registers
+    onto them: :func:`.look_again.registered_motion`)."""
+    centres, points = [whole.center], [whole.points]
+    for _, view, seg in _views_back(render, [k + int(e) for e in steps], model, target_id, min_pixels, min_agreement):
+        wide = ObjectModel.before_grasp(view, seg, robot_ids, tcp, stability)
+        if not wide.complete:
+            continue
+        other = ObjectFrame.from_model(wide)
+        if other.circle != whole.circle or other.period_deg != whole.period_deg or not covers(other, part):
+            continue
+        other = along_part_axes(other, wide, part)
+        centres.append(other.center)
+        points.append(other.points)
+    if len(centres) == 1:
+        return whole
+    return replace(whole, center=np.mean(centres, 0), points=np.concatenate(points))
+
+
+#: On noisy views, whether the object's outline runs on a rim, and whether a handle stands off it,
+#: is read on o_t(g)-W and on the frames this many steps further back, and the majority holds.
+#: On PlaceCups-v2 a mug whose rim one noisy frame lost was read as elongated: the task's yaw
+#: was then judged from its rectangle's axis, and re-grasps were turned 28-30 deg off.
+REPAIRED_VOTE_STEPS = (1, 2)
+
+
+def voted_frame(render: Callable[[int], object], frame: ObjectFrame, model: ObjectModel, target_id: int,
+                robot_ids: np.ndarray, tcp: np.ndarray, min_pixels: int = 12, min_agreement: float = 0.9,
+                stability=None, steps=REPAIRED_VOTE_STEPS) -> ObjectFrame:
+    """On noisy views: ``frame`` (o_t(g)-W's, fitted on ``model``), or, where the frames ``steps``
+    further back that see the object where it was (:func:`agreement`) outvote it, a round body's:
+    a rim when most of the frames fit one (centred on their rims' mean), with a handle when most
+    of those see one pointing the same way (within 45 deg; its direction their handles' mean).
+    ``frame`` itself (the same object) when fewer than three frames can vote or the vote agrees
+    with it; a rim is never voted away."""
+    frames = [frame] + [ObjectFrame.from_model(ObjectModel.before_grasp(view, seg, robot_ids, tcp, stability))
+                        for _, view, seg in _views_back(render, steps, model, target_id, min_pixels, min_agreement)]
+    rims = [f for f in frames if f.circle]
+    if len(frames) < 3 or 2 * len(rims) <= len(frames):
+        return frame
+    handles = [f for f in rims if f.polarity]
+    if handles:  # the handles that point the same way (within 45 deg) as o_t(g)-W's, else as the first's
+        ref = frame if any(f is frame for f in handles) else handles[0]
+        handles = [f for f in handles if float(f.major @ ref.major) >= np.cos(np.radians(45.0))]
+    has_handle = 2 * len(handles) > len(rims)
+    if frame.circle and frame.polarity == has_handle:
+        return frame
+    base = frame if frame.circle else rims[0]
+    major, period = base.major, None
+    if has_handle:
+        mean = np.mean([f.major for f in handles], 0)
+        major, period = mean / max(float(np.linalg.norm(mean)), 1e-9), 180.0
+    return replace(base, center=np.mean([f.center for f in rims], 0), major=major, period_deg=period,
+                   polarity=has_handle, ends=(False, False), span=(0.0, 0.0))
+
+
 def _sides(model: ObjectModel, center: np.ndarray, axis: np.ndarray, width: float):
     """(lo, hi, lo_own, hi_own): the model's extent along ``axis`` from ``center`` and whether each
     end is the object's own (:func:`.object_frame.own_ends`, for an object ``width`` wide)."""
@@ -109,7 +200,8 @@ def extend_frame(frame: ObjectFrame, model: ObjectModel, others: list[ObjectMode
 
 def look_back(render: Callable[[int], object], target_id: int, robot_ids: np.ndarray, tcp: np.ndarray,
               model: ObjectModel, steps=WIDE_STEPS, min_pixels: int = 12,
-              min_agreement: float = 0.9, stability=None) -> tuple[ObjectFrame, int | None]:
+              min_agreement: float = 0.9, stability=None,
+              extra: Callable[[int], object] | None = None) -> tuple[ObjectFrame, int | None]:
     """The object's frame for a grasp scored on ``model`` (o_t(g)-W), and how many steps further
     back the frame it came from was (``None``: o_t(g)-W alone).
 
@@ -123,31 +215,31 @@ def look_back(render: Callable[[int], object], target_id: int, robot_ids: np.nda
       (:func:`extend_frame`); with both found the frame is whole along the object's length.
 
     A frame into whose mask o_t(g)-W's points do not fall (``min_agreement``) shows the object
-    elsewhere: it moved, and the search stops there."""
+    elsewhere: it moved, and the search stops there. On noisy views the frames voted on or pooled
+    with (:func:`voted_frame`, :func:`pooled`) are rendered by ``extra`` (default ``render``; the
+    hook's draws its noise aside, so the frames it renders anyway keep theirs)."""
+    extra = extra or render
     frame = ObjectFrame.from_model(model)
+    if model.robust:
+        voted = voted_frame(extra, frame, model, target_id, robot_ids, tcp, min_pixels, min_agreement, stability)
+        if voted is not frame:
+            return voted, None
     if model.complete:
         return frame, None
     elongated = frame.period_deg == 180.0 and frame.polarity and not frame.circle
     others, used = [], None
-    for k in steps:
-        shot = render(int(k))
-        if shot is None:
-            break
-        seg = shot.segmentation[0]
-        mask = seg == target_id
-        if int(mask.sum()) < min_pixels:
-            continue
-        view = ObjectView.from_frame(shot, mask)
-        if agreement(model, view) < min_agreement:
-            break
+    for k, view, seg in _views_back(render, steps, model, target_id, min_pixels, min_agreement):
         wide = ObjectModel.before_grasp(view, seg, robot_ids, tcp, stability)
         if wide.complete:
             whole = ObjectFrame.from_model(wide)
             if not wide.robust:
                 return whole, int(k)
-            if covers(whole, frame):
-                return along_part_axes(whole, wide, frame), int(k)
-            continue  # a noisy view's "whole" object smaller than the part o_t(g)-W saw: not whole
+            if covers(whole, frame) and whole.circle == frame.circle:
+                return pooled(extra, int(k), along_part_axes(whole, wide, frame), model, frame, target_id, robot_ids,
+                              tcp, min_pixels, min_agreement, stability), int(k)
+            # A noisy view's "whole" object smaller than the part o_t(g)-W saw is not whole; nor is
+            # one read as another kind (a mug whose rim o_t(g)-W fits, read as elongated from higher up).
+            continue
         if elongated:
             others.append(wide)
             used = int(k)

@@ -1,0 +1,103 @@
+"""The hook's looks at an object on noisy (repaired) views: several earlier whole views pooled
+for its frame, and the second look's registration started from the frames' turn."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from ms_graspcorrect.cameras import CameraFrame
+from ms_graspcorrect.correction import look_again
+from ms_graspcorrect.correction.object_frame import ObjectFrame
+from ms_graspcorrect.correction.stability import ObjectModel
+from ms_graspcorrect.correction.wide_view import along_part_axes, pooled, voted_frame
+from ms_graspcorrect.detection.geometry import ObjectView
+
+from .synthetic_view import box_view
+
+RING = dict(length=0.055, width=0.055, height=0.02, hole=0.0286)
+TARGET = 7
+
+
+def _shot(center, yaw_deg=20.0, view: ObjectView | None = None) -> CameraFrame:
+    """A repaired frame (depth measured everywhere) of ``view`` (default: the square ring at ``center``)."""
+    v = view or box_view(**RING, yaw_deg=yaw_deg, center=center, camera_xy=(0.0, 0.0), camera_height=0.45)
+    seg = np.where(v.mask, TARGET, 0).astype(np.int32)
+    return CameraFrame(v.rgb[None], v.depth[None], seg[None], v.intrinsic[None], v.extrinsic[None],
+                       np.eye(4, dtype=np.float32)[None], measured=(v.depth > 0)[None])
+
+
+def _model(frame: CameraFrame) -> ObjectModel:
+    mask = frame.segmentation[0] == TARGET
+    return ObjectModel.before_grasp(ObjectView.from_frame(frame, mask), frame.segmentation[0], np.array([1]), np.eye(4))
+
+
+def test_a_noisy_whole_views_centre_is_pooled_with_its_neighbours_until_the_object_moved():
+    """Three earlier frames see the ring whole, each 1-2 mm off where it is (the noise of one
+    frame); pooled, their centre is nearer the truth than the first's, and their points are all
+    of theirs. A frame in which the ring lies elsewhere (it moved) ends the pooling."""
+    part_model = _model(_shot((0.0, 0.0)))
+    part = ObjectFrame.from_model(part_model)
+    frames = {10: _shot((0.0015, 0.0005)), 11: _shot((-0.0015, 0.0)), 12: _shot((0.0003, -0.0008))}
+    wide = _model(frames[10])
+    assert wide.robust and wide.complete
+    whole = along_part_axes(ObjectFrame.from_model(wide), wide, part)
+    args = (part_model, part, TARGET, np.array([1]), np.eye(4), 12, 0.9)
+    out = pooled(frames.get, 10, whole, *args)
+    assert np.linalg.norm(out.center) < 0.5 * np.linalg.norm(whole.center)
+    assert len(out.points) > 2.5 * len(whole.points)
+    frames[11] = _shot((0.02, 0.0))  # the ring has moved: nothing further back is the same ring
+    assert pooled(frames.get, 10, whole, *args) is whole
+
+
+def test_a_noisy_second_look_follows_a_turn_a_fit_from_no_turn_stalls_on(monkeypatch):
+    """The ring moved (8, 4) mm and turned 15 deg under the approach; a finger hides one wall at
+    the second look. With every point 1.5 mm off (a noisy camera), the registration from no turn
+    stalls short of it (the top face's points slide along each other); from the frames' turn it
+    follows the ring."""
+    def noisy(view: ObjectView, rng, complete: bool = True) -> ObjectModel:
+        m = replace(ObjectModel.from_view(view), robust=True, complete=complete)
+        pts = m.points.copy()
+        pts[:, :2] += rng.normal(0.0, 0.0015, (len(pts), 2))
+        return replace(m, points=pts)
+
+    view = box_view(**RING, yaw_deg=35.0, center=(0.008, 0.004), camera_xy=(0.0, 0.0))
+    cut = replace(view, mask=view.mask & (np.arange(view.mask.shape[1]) >= 70)[None])
+    stalled, followed = [], []
+    for seed in range(6):  # six noise draws
+        rng = np.random.default_rng(seed)
+        look = dict(frame=ObjectFrame.from_model(noisy(box_view(**RING, yaw_deg=20.0, camera_height=0.45), rng)),
+                    whole=True)
+        now = noisy(cut, rng, complete=False)
+        for flag, out in ((False, stalled), (True, followed)):
+            monkeypatch.setattr(look_again, "REPAIRED_TURN_START", flag)
+            shift, turn, how = look_again.object_move(look, now)
+            assert how == "registered"
+            out.append((turn, 1000 * np.linalg.norm(shift - np.array([0.008, 0.004]))))
+    assert all(turn < 8.0 for turn, _ in stalled)  # 15 deg read as 1-7, the shift 3-4 mm short
+    assert sum(abs(turn - 15.0) < 2.5 and mm < 1.5 for turn, mm in followed) >= 5  # one draw's fit from 15 deg is refused
+
+
+def test_a_mugs_rim_one_noisy_frame_lost_is_voted_back_by_its_neighbours():
+    """o_t(g)-W loses 90 deg of a mug's rim (a shiny glaze) and reads it as elongated; the two
+    frames before it see the rim and the handle, and outvote it. A ring that no frame reads as
+    round keeps its frame, and so does a mug whose neighbours show it elsewhere (it moved)."""
+    mug = box_view(0.055, 0.055, 0.09, disc=True, handle=0.02)
+    h, w = mug.mask.shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    deg = np.degrees(np.arctan2(-(yy - h / 2), xx - w / 2))
+    dropout = (np.abs((deg - 200 + 180) % 360 - 180) < 45) & (np.hypot(yy - h / 2, xx - w / 2) > 0.8 * 0.0275 * 220 / 0.26)
+    lost = _model(_shot(None, view=replace(mug, mask=mug.mask & ~dropout)))
+    frame = ObjectFrame.from_model(lost)
+    assert lost.robust and not frame.circle  # read as elongated: the task's yaw would be judged off its rectangle
+    frames = {1: _shot(None, view=mug), 2: _shot(None, view=mug)}
+    voted = voted_frame(frames.get, frame, lost, TARGET, np.array([1]), np.eye(4))
+    assert voted.circle and voted.polarity and voted.period_deg == 180.0
+    assert voted.major @ np.array([1.0, 0.0]) > 0.99 and np.linalg.norm(voted.center) < 0.002  # the handle toward +x
+    frames[2] = _shot(None, view=box_view(0.055, 0.055, 0.09, disc=True, handle=0.02, center=(0.03, 0.0)))
+    assert voted_frame(frames.get, frame, lost, TARGET, np.array([1]), np.eye(4)) is frame  # moved: two frames, no vote
+    ring = _model(_shot((0.0, 0.0)))
+    ring_frame = ObjectFrame.from_model(ring)
+    ring_frames = {1: _shot((0.0005, 0.0)), 2: _shot((-0.0005, 0.0))}
+    assert voted_frame(ring_frames.get, ring_frame, ring, TARGET, np.array([1]), np.eye(4)) is ring_frame
