@@ -178,7 +178,6 @@ def test_exact_mode_seeding_and_inputs(scene):
     assert out.depth.shape == two.depth.shape and (out.depth[0] != out.depth[1]).mean() > 0.5
 
 
-
 def test_a_look_aside_leaves_the_noise_of_later_frames_as_it_was(scene):
     frame = scene["frame"]
     a, b = sensor(scene, seed=3), sensor(scene, seed=3)

@@ -11,7 +11,7 @@ from ms_graspcorrect.cameras import CameraFrame
 from ms_graspcorrect.correction import look_again
 from ms_graspcorrect.correction.object_frame import ObjectFrame
 from ms_graspcorrect.correction.stability import ObjectModel
-from ms_graspcorrect.correction.wide_view import along_part_axes, pooled, voted_frame
+from ms_graspcorrect.correction.wide_view import along_part_axes, look_back, pooled, voted_frame
 from ms_graspcorrect.detection.geometry import ObjectView
 
 from .synthetic_view import box_view
@@ -101,3 +101,17 @@ def test_a_mugs_rim_one_noisy_frame_lost_is_voted_back_by_its_neighbours():
     ring_frame = ObjectFrame.from_model(ring)
     ring_frames = {1: _shot((0.0005, 0.0)), 2: _shot((-0.0005, 0.0))}
     assert voted_frame(ring_frames.get, ring_frame, ring, TARGET, np.array([1]), np.eye(4)) is ring_frame
+
+
+def test_exact_views_never_render_the_extra_frames():
+    """The vote and the pooling are for noisy views: on exact ones look_back renders only its own
+    steps back and never calls ``extra``."""
+    exact = lambda center: replace(_shot(center), measured=None)  # noqa: E731
+    model = _model(exact((0.0, 0.0)))
+    assert not model.robust
+
+    def extra(k):
+        raise AssertionError(f"an extra frame ({k} steps back) rendered for an exact view")
+
+    frame, k = look_back(lambda k: exact((0.0, 0.0)), TARGET, np.array([1]), np.eye(4), model, extra=extra)
+    assert k is None and not frame.circle  # whole already: o_t(g)-W's own frame
