@@ -78,18 +78,16 @@ def object_move(look: dict, model: ObjectModel) -> tuple[np.ndarray, float, str]
     before, now = look["frame"], ObjectFrame.from_model(model)
     whole = (model.complete or now.measurable) and (look["whole"] or before.measurable)
     differ = whole and model.robust and before.circle != now.circle
+    if whole and not differ:
+        return (*object_motion(before, now), "frames")
     fit = dict(max_rms=REPAIRED_MAX_RMS, min_inliers=REPAIRED_MIN_INLIERS) if model.robust else {}
     axes = not (before.circle or now.circle) and before.period_deg is not None and now.period_deg is not None
     if model.robust and REPAIRED_TURN_START and axes:
         # The turn of the axes, ends not told apart (a noisy frame can flip a charger's polarity:
         # a start 180 deg round passed the fit and carried its re-grasp round), when it is small.
-        period = min(before.period_deg, now.period_deg)
-        turn = float(np.degrees(np.arctan2(now.major[1], now.major[0]) - np.arctan2(before.major[1], before.major[0])))
-        turn = (turn + period / 2) % period - period / 2
+        turn = object_motion(before, now, ends=False)[1]
         if abs(turn) <= REPAIRED_MAX_START_DEG:
             fit["turn_hint"] = turn
-    if whole and not differ:
-        return (*object_motion(before, now), "frames")
     moved = registered_motion(before, model, **fit) if (look["whole"] or before.measurable) else None
     return None if moved is None else (*moved, "registered: frames differ" if differ else "registered")
 
@@ -187,14 +185,16 @@ def object_rise(before: ObjectView, after: ObjectView) -> float | None:
     return None if top0 is None or top1 is None else top1 - top0
 
 
-def object_motion(before, after) -> tuple[np.ndarray, float]:
+def object_motion(before, after, ends: bool = True) -> tuple[np.ndarray, float]:
     """The object's move in the horizontal plane between two of its frames
     (:class:`~.grasp_prior.ObjectFrame`): (translation of its centre (2,), turn in deg about the
-    vertical, the smallest its symmetry allows; 0 for a round object)."""
+    vertical, the smallest its symmetry allows; 0 for a round object). ``ends=False``: the turn of
+    the axes alone, the ends of a polar object not told apart."""
     shift = np.asarray(after.center, dtype=np.float64) - np.asarray(before.center, dtype=np.float64)
     if before.period_deg is None or after.period_deg is None:
         return shift, 0.0
-    period = 360.0 if (before.polarity and after.polarity) else min(before.period_deg, after.period_deg)
+    polar = ends and before.polarity and after.polarity
+    period = 360.0 if polar else min(before.period_deg, after.period_deg)
     turn = np.degrees(np.arctan2(after.major[1], after.major[0]) - np.arctan2(before.major[1], before.major[0]))
     return shift, float(np.mod(turn + period / 2, period) - period / 2)
 

@@ -90,11 +90,12 @@ def along_part_axes(whole: ObjectFrame, wide: ObjectModel, part: ObjectFrame) ->
 REPAIRED_POOL_STEPS = (1, 2)
 
 
-def _views_back(render: Callable[[int], object], steps, model: ObjectModel, target_id: int, min_pixels: int,
-                min_agreement: float):
-    """(step, view, segmentation) of the target in each frame ``render(step)``, ``steps`` in order,
-    that shows at least ``min_pixels`` of it; it stops at a frame that is missing or into whose
-    mask ``model``'s points do not fall (:func:`agreement`: the object moved)."""
+def _views_back(render: Callable[[int], object], steps, model: ObjectModel, target_id: int, robot_ids: np.ndarray,
+                tcp: np.ndarray, min_pixels: int, min_agreement: float, stability=None):
+    """(step, the target's model there, as :meth:`ObjectModel.before_grasp` scores a grasp at
+    ``tcp``) for each frame ``render(step)``, ``steps`` in order, that shows at least
+    ``min_pixels`` of it; it stops at a frame that is missing or into whose mask ``model``'s points
+    do not fall (:func:`agreement`: the object moved)."""
     for step in steps:
         shot = render(int(step))
         if shot is None:
@@ -106,7 +107,7 @@ def _views_back(render: Callable[[int], object], steps, model: ObjectModel, targ
         view = ObjectView.from_frame(shot, mask)
         if agreement(model, view) < min_agreement:
             return
-        yield int(step), view, seg
+        yield int(step), ObjectModel.before_grasp(view, seg, robot_ids, tcp, stability)
 
 
 def pooled(render: Callable[[int], object], k: int, whole: ObjectFrame, model: ObjectModel, part: ObjectFrame,
@@ -117,8 +118,8 @@ def pooled(render: Callable[[int], object], k: int, whole: ObjectFrame, model: O
     (``model``, its frame ``part``) saw it, and its points all of theirs (the second look registers
     onto them: :func:`.look_again.registered_motion`)."""
     centres, points = [whole.center], [whole.points]
-    for _, view, seg in _views_back(render, [k + int(e) for e in steps], model, target_id, min_pixels, min_agreement):
-        wide = ObjectModel.before_grasp(view, seg, robot_ids, tcp, stability)
+    for _, wide in _views_back(render, [k + int(e) for e in steps], model, target_id, robot_ids, tcp, min_pixels,
+                               min_agreement, stability):
         if not wide.complete:
             continue
         other = ObjectFrame.from_model(wide)
@@ -148,8 +149,8 @@ def voted_frame(render: Callable[[int], object], frame: ObjectFrame, model: Obje
     of those see one pointing the same way (within 45 deg; its direction their handles' mean).
     ``frame`` itself (the same object) when fewer than three frames can vote or the vote agrees
     with it; a rim is never voted away."""
-    frames = [frame] + [ObjectFrame.from_model(ObjectModel.before_grasp(view, seg, robot_ids, tcp, stability))
-                        for _, view, seg in _views_back(render, steps, model, target_id, min_pixels, min_agreement)]
+    frames = [frame] + [ObjectFrame.from_model(m) for _, m in _views_back(render, steps, model, target_id, robot_ids,
+                                                                          tcp, min_pixels, min_agreement, stability)]
     rims = [f for f in frames if f.circle]
     if len(frames) < 3 or 2 * len(rims) <= len(frames):
         return frame
@@ -228,8 +229,7 @@ def look_back(render: Callable[[int], object], target_id: int, robot_ids: np.nda
         return frame, None
     elongated = frame.period_deg == 180.0 and frame.polarity and not frame.circle
     others, used = [], None
-    for k, view, seg in _views_back(render, steps, model, target_id, min_pixels, min_agreement):
-        wide = ObjectModel.before_grasp(view, seg, robot_ids, tcp, stability)
+    for k, wide in _views_back(render, steps, model, target_id, robot_ids, tcp, min_pixels, min_agreement, stability):
         if wide.complete:
             whole = ObjectFrame.from_model(wide)
             if not wide.robust:
