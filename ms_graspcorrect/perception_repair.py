@@ -11,7 +11,8 @@ frames are imperfect (:class:`PerceptionConfig`, on by default under realistic s
    ``remove_small_regions`` does with a mask's holes; then, in the band ``band_px`` wide inside
    each mask's boundary, a pixel leaves the mask when it has no depth or its depth is more than
    ``margin_m`` off the object's surface there (:func:`off_surface`: the plane through the mask's
-   inner pixels in a ``window_px`` window, and their depth range): a segmenter's bleed onto the
+   inner pixels in a ``window_px`` window, and the depth range of those of them that are not
+   jumps, the rule of step 2 applied to the inner pixels alone): a segmenter's bleed onto the
    background, a stereo camera's flying pixel or edge dropout. A mask is never grown by depth (a flying pixel at the edge has the object's depth as
    often as not; a boundary filled from the object's depth measured 5-8 mm too wide on
    InsertPeg-v2's ring), and never against another object, where depth cannot tell;
@@ -163,11 +164,21 @@ def _local_plane(depth: np.ndarray, sel: np.ndarray, k: int, where: np.ndarray) 
     return full
 
 
+def _not_jumps(depth: np.ndarray, mask: np.ndarray, core: np.ndarray, config: PerceptionConfig) -> np.ndarray:
+    """The ``core`` pixels whose depth is within ``jump_m`` of the median of their 3x3 core
+    neighbours (the outlier rule of step 2, applied to the core alone): the depth range of
+    :func:`off_surface` is taken from these."""
+    med, count = _object_median(depth, mask.astype(np.int32), core)
+    return core & ~((count >= 3) & (np.abs(depth - np.nan_to_num(med)) > config.jump_m))
+
+
 def off_surface(depth: np.ndarray, core: np.ndarray, config: PerceptionConfig,
-                where: np.ndarray | None = None) -> np.ndarray:
+                where: np.ndarray | None = None, envelope: np.ndarray | None = None) -> np.ndarray:
     """(H, W) bool, at the ``where`` pixels (default: all): depths off the object's surface near them, the surface given by its ``core``
     pixels (measured, well inside its mask): more than ``margin_m`` from the plane through the core
-    in the ``window_px`` window *and* outside the core's depth range there widened by ``margin_m``.
+    in the ``window_px`` window *and* outside the core's depth range there widened by ``margin_m``
+    (the range from the ``envelope`` pixels where given: the hook passes the core's pixels that
+    are not jumps, :func:`_not_jumps`).
     The plane keeps a steep wall seen obliquely (a cup's side: its depth changes by millimetres a
     pixel); the range keeps a thin rim beside a deep inside (a mug's, where the plane through rim and
     inside misses both). The first version, the core's mean depth (``band_test="mean"``), cleared
@@ -177,7 +188,7 @@ def off_surface(depth: np.ndarray, core: np.ndarray, config: PerceptionConfig,
     c = config
     where = np.ones(depth.shape, bool) if where is None else where
     plane = _local_plane(depth, core, c.window_px, where)
-    lo, hi = _local_envelope(depth, core, c.window_px)
+    lo, hi = _local_envelope(depth, core if envelope is None else envelope, c.window_px)
     return where & (np.abs(depth - plane) > c.margin_m) & ((depth < lo - c.margin_m) | (depth > hi + c.margin_m))
 
 
@@ -231,7 +242,7 @@ def refine_masks(depth: np.ndarray, seg: np.ndarray, objects: np.ndarray, free: 
             d_obj, n_obj = _local_mean(depth, core & measured, c.window_px)
         band = mask & ~core & (n_obj > 0)
         if c.band_test == "surface":
-            off = off_surface(depth, core & measured, c, where=band & measured)
+            off = off_surface(depth, core & measured, c, where=band & measured, envelope=_not_jumps(depth, mask, core & measured, c))
         else:
             off = np.abs(depth - d_obj) > c.margin_m
         out[band & (~measured | off)] = 0

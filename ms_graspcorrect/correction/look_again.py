@@ -50,6 +50,8 @@ def follow_object(env, ik, config, b: int, look: dict, see=None):
         rec["registered"] = True
         if how == "registered: frames differ":
             rec["frames_differ"] = True
+        if how == "registered: both whole":
+            rec["both_whole"] = True
     distance = float(np.linalg.norm(shift))
     rec.update(shift_mm=round(distance * 1000, 2), turn_deg=round(turn, 2))
     moved = distance > c.look_again_shift or abs(turn) > c.look_again_turn_deg
@@ -70,7 +72,8 @@ def object_move(look: dict, model: ObjectModel) -> tuple[np.ndarray, float, str]
     """(shift (2,) of the frame's centre, turn deg, how) of the object from ``look["frame"]`` to
     what ``model`` sees now, or ``None`` when it cannot be measured. ``how``: ``"frames"`` (both
     views show the whole object, or its rim: their frames compared), ``"registered"`` (a part seen
-    now, registered onto the points seen whole: :func:`registered_motion`) or ``"registered: frames
+    now, registered onto the points seen whole: :func:`registered_motion`), ``"registered: both
+    whole"`` (on repaired views of an object with axes: :data:`REPAIRED_REGISTER_WHOLE`) or ``"registered: frames
     differ"`` (on noisy views, a mug's rim found in one look and lost in the other: a rim's centre
     against a rectangle's about rim and handle, and the handle's side read from the shading,
     measured moves of 3-12 mm and turns of 150 deg where the mug stood still, PlaceCups-v2: 4 of 17
@@ -78,10 +81,11 @@ def object_move(look: dict, model: ObjectModel) -> tuple[np.ndarray, float, str]
     before, now = look["frame"], ObjectFrame.from_model(model)
     whole = (model.complete or now.measurable) and (look["whole"] or before.measurable)
     differ = whole and model.robust and before.circle != now.circle
-    if whole and not differ:
+    axes = not (before.circle or now.circle) and before.period_deg is not None and now.period_deg is not None
+    register_whole = model.robust and REPAIRED_REGISTER_WHOLE and axes
+    if whole and not differ and not register_whole:
         return (*object_motion(before, now), "frames")
     fit = dict(max_rms=REPAIRED_MAX_RMS, min_inliers=REPAIRED_MIN_INLIERS) if model.robust else {}
-    axes = not (before.circle or now.circle) and before.period_deg is not None and now.period_deg is not None
     if model.robust and REPAIRED_TURN_START and axes:
         # The turn of the axes, ends not told apart (a noisy frame can flip a charger's polarity:
         # a start 180 deg round passed the fit and carried its re-grasp round), when it is small.
@@ -89,6 +93,8 @@ def object_move(look: dict, model: ObjectModel) -> tuple[np.ndarray, float, str]
         if abs(turn) <= REPAIRED_MAX_START_DEG:
             fit["turn_hint"] = turn
     moved = registered_motion(before, model, **fit) if (look["whole"] or before.measurable) else None
+    if whole and not differ:  # both whole, registered on a repaired view: the frames where it does not fit
+        return (*object_motion(before, now), "frames") if moved is None else (*moved, "registered: both whole")
     return None if moved is None else (*moved, "registered: frames differ" if differ else "registered")
 
 
@@ -105,6 +111,11 @@ REPAIRED_MIN_INLIERS = 0.7
 #: looks of InsertPeg-v2 (mean 1.1 deg, against 2.4 from no turn) and the grasp point within
 #: 1.3 mm (1.7) of where the ring took it.
 REPAIRED_TURN_START = True
+#: On repaired views of an object with axes seen whole by both looks, its move is registered too
+#: (from the frames' turn), the frames compared only where the fit is refused: each noisy frame's
+#: centre is off by 1-3 mm, and a still charger's two frames read a move of 3-7 mm
+#: (PlugCharger-v1 seed 2009), which the re-grasp followed.
+REPAIRED_REGISTER_WHOLE = True
 #: ... from a turn of at most this (deg): an object the approach pushes turns a few degrees (the
 #: ring up to 11), and the frames' turn was up to 7.6 deg off.
 REPAIRED_MAX_START_DEG = 30.0

@@ -158,7 +158,8 @@ def voted_frame(render: Callable[[int], object], frame: ObjectFrame, model: Obje
     if handles:  # the handles that point the same way (within 45 deg) as o_t(g)-W's, else as the first's
         ref = frame if any(f is frame for f in handles) else handles[0]
         handles = [f for f in handles if float(f.major @ ref.major) >= np.cos(np.radians(45.0))]
-    has_handle = 2 * len(handles) > len(rims)
+    # o_t(g)-W's own reading of the handle stands unless a strict majority of the rims reads otherwise
+    has_handle = 2 * len(handles) > len(rims) or (2 * len(handles) == len(rims) and frame.circle and frame.polarity)
     if frame.circle and frame.polarity == has_handle:
         return frame
     base = frame if frame.circle else rims[0]

@@ -115,3 +115,44 @@ def test_exact_views_never_render_the_extra_frames():
 
     frame, k = look_back(lambda k: exact((0.0, 0.0)), TARGET, np.array([1]), np.eye(4), model, extra=extra)
     assert k is None and not frame.circle  # whole already: o_t(g)-W's own frame
+
+
+def test_a_handle_o_t_g_w_sees_stands_on_a_tie_among_the_rims():
+    """o_t(g)-W sees the mug's rim and handle; one neighbour fits the rim but loses the handle,
+    the third frame no rim at all. One rim against one is no majority: o_t(g)-W's handle stands
+    (the first version of the vote dropped it, and the mug was taken for a plain cup)."""
+    mug = box_view(0.055, 0.055, 0.09, disc=True, handle=0.02)
+    seen = _model(_shot(None, view=mug))
+    frame = ObjectFrame.from_model(seen)
+    assert seen.robust and frame.circle and frame.polarity
+    frames = {1: _shot(None, view=box_view(0.055, 0.055, 0.09, disc=True)),  # a rim, no handle
+              2: _shot(None, view=box_view(0.1, 0.058, 0.09))}  # no rim: a blob about mug and handle
+    assert ObjectFrame.from_model(_model(frames[1])).circle and not ObjectFrame.from_model(_model(frames[1])).polarity
+    assert not ObjectFrame.from_model(_model(frames[2])).circle
+    assert voted_frame(frames.get, frame, seen, TARGET, np.array([1]), np.eye(4)) is frame
+    frames[2] = frames[1]  # two rims without a handle against one with: the majority holds
+    voted = voted_frame(frames.get, frame, seen, TARGET, np.array([1]), np.eye(4))
+    assert voted.circle and not voted.polarity
+
+
+
+def test_a_still_object_seen_whole_twice_is_registered_not_read_off_its_two_frames(monkeypatch):
+    """A charger stood still, but at the second look a stereo shadow took a 6 mm strip off one of
+    its long sides: the two frames' centres differ by 3 mm, a move the re-grasp would follow.
+    Registered onto the first look's points, it has not moved."""
+    box = dict(length=0.06, width=0.03, height=0.02, yaw_deg=20.0)
+    before = replace(ObjectModel.from_view(box_view(**box)), robust=True, complete=True)
+    view = box_view(**box)
+    h, w = view.mask.shape
+    minor = np.array([-np.sin(np.radians(20.0)), np.cos(np.radians(20.0))])
+    yy, xx = np.mgrid[0:h, 0:w]
+    # the image's y runs toward world -y (box_view's camera): the strip on the side toward +minor
+    t = ((xx + 0.5 - w / 2) * minor[0] - (yy + 0.5 - h / 2) * minor[1]) * 0.33 / 220.0
+    now = replace(ObjectModel.from_view(replace(view, mask=view.mask & (t < 0.015 - 0.006))), robust=True, complete=True)
+    look = dict(frame=ObjectFrame.from_model(before), whole=True)
+    monkeypatch.setattr(look_again, "REPAIRED_REGISTER_WHOLE", False)
+    shift, turn, how = look_again.object_move(look, now)
+    assert how == "frames" and 0.0025 < np.linalg.norm(shift) < 0.0035  # half the strip: a move that is not there
+    monkeypatch.setattr(look_again, "REPAIRED_REGISTER_WHOLE", True)
+    shift, turn, how = look_again.object_move(look, now)
+    assert how == "registered: both whole" and np.linalg.norm(shift) < 0.001 and abs(turn) < 1.0

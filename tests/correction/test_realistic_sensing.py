@@ -94,6 +94,23 @@ def test_a_steep_wall_and_a_thin_rim_beside_a_deep_inside_keep_their_outline():
     assert (first[27:30][side[27:30]] != 5).any() and (first[10:12][rim[10:12]] != 6).any()
 
 
+def test_a_flying_edge_inside_the_core_does_not_widen_the_surfaces_depth_range():
+    """The segmenter bled two columns onto the table, so the band's core reaches the object's own
+    edge column, whose depth flies (a stereo camera's mixed pixels, halfway to the table). Taken
+    into the core's depth range, that column kept the bled flying column beside it, and then
+    itself (its neighbours' median flew too): a peg read 23 mm too wide (PegInsertionSide-v1 seed
+    2005). The range comes from the core's pixels that are not jumps."""
+    n = 40
+    depth, seg = np.full((n, n), 0.50), np.full((n, n), 1)
+    seg[10:30, 10:30], depth[10:30, 10:30] = 7, 0.42
+    depth[10:30, 29] = 0.46  # the object's edge column flies
+    seg[10:30, 30:32] = 7  # bled onto the table
+    depth[10:30, 30] = 0.455  # flying too
+    out = repair_frame(_frame(depth, seg), config=PerceptionConfig(), ground_ids=(1,)).segmentation[0]
+    assert (out[10:30, 29:32] != 7).all()  # both flying columns and the table out
+    assert (out[10:30, 12:29] == 7).all()  # the object's surface kept
+
+
 def test_a_repaired_view_cut_off_by_a_finger_is_not_whole():
     from ms_graspcorrect.correction.stability import ObjectModel
     from ms_graspcorrect.detection.geometry import ObjectView
