@@ -242,7 +242,8 @@ def refine_masks(depth: np.ndarray, seg: np.ndarray, objects: np.ndarray, free: 
             d_obj, n_obj = _local_mean(depth, core & measured, c.window_px)
         band = mask & ~core & (n_obj > 0)
         if c.band_test == "surface":
-            off = off_surface(depth, core & measured, c, where=band & measured, envelope=_not_jumps(depth, mask, core & measured, c))
+            inner = core & measured
+            off = off_surface(depth, inner, c, where=band & measured, envelope=_not_jumps(depth, mask, inner, c))
         else:
             off = np.abs(depth - d_obj) > c.margin_m
         out[band & (~measured | off)] = 0
