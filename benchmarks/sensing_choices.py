@@ -43,8 +43,8 @@ def hook_choices(task: str, policy: str, episodes: int) -> list[dict]:
     raw_of, last, items = {}, {}, []
     see, pre_grasp, choose = seeing.HookEyes.see, seeing.HookEyes.pre_grasp, hook.choose_grasp
 
-    def spy_see(self, frame):
-        out = see(self, frame)
+    def spy_see(self, frame, aside=False):
+        out = see(self, frame, aside=aside)
         if out is not None:
             raw_of[id(out)] = frame
         return out

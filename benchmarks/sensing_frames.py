@@ -37,10 +37,10 @@ def hook_frames(task: str, seeds: list[int]) -> tuple[list, list, list, list]:
     ids, and the objects' segmentation ids (InsertPeg-v2: the ring's alone; else every actor's)."""
     frames, see = [], seeing.HookEyes.see
 
-    def spy(self, frame):
+    def spy(self, frame, aside=False):
         if frame is not None:
             frames.append(frame)
-        return see(self, frame)
+        return see(self, frame, aside=aside)
 
     seeing.HookEyes.see = spy
     runner = EpisodeRunner(fresh_scene=True)
