@@ -121,6 +121,13 @@ def _object_median(depth: np.ndarray, seg: np.ndarray, usable: np.ndarray) -> tu
     return med, count
 
 
+def _jumps(depth: np.ndarray, seg: np.ndarray, usable: np.ndarray, jump_m: float) -> np.ndarray:
+    """Step 2's outlier rule: where a pixel's depth is more than ``jump_m`` from the median of its
+    usable 3x3 neighbours with its own label (with at least 3 of them)."""
+    med, count = _object_median(depth, seg, usable)
+    return (count >= 3) & (np.abs(depth - np.nan_to_num(med)) > jump_m)
+
+
 def _local_mean(depth: np.ndarray, sel: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     """Per pixel: the mean depth of the ``sel`` pixels in its k x k window, and their count."""
     count = cv2.boxFilter(sel.astype(np.float32), -1, (k, k), normalize=False, borderType=cv2.BORDER_CONSTANT)
@@ -168,8 +175,7 @@ def _not_jumps(depth: np.ndarray, mask: np.ndarray, core: np.ndarray, config: Pe
     """The ``core`` pixels whose depth is within ``jump_m`` of the median of their 3x3 core
     neighbours (the outlier rule of step 2, applied to the core alone): the depth range of
     :func:`off_surface` is taken from these."""
-    med, count = _object_median(depth, mask.astype(np.int32), core)
-    return core & ~((count >= 3) & (np.abs(depth - np.nan_to_num(med)) > config.jump_m))
+    return core & ~_jumps(depth, mask.astype(np.int32), core, config.jump_m)
 
 
 def off_surface(depth: np.ndarray, core: np.ndarray, config: PerceptionConfig,
@@ -261,8 +267,7 @@ def repair_image(depth: np.ndarray, seg: np.ndarray, config: PerceptionConfig, k
     skip = [0, *keep_ids, *ground_ids]
     seg = refine_masks(depth, seg, ~np.isin(seg, skip), free, config)
     objects = ~np.isin(seg, skip)
-    med, count = _object_median(depth, seg, measured & objects)
-    outlier = objects & measured & (count >= 3) & (np.abs(depth - np.nan_to_num(med)) > config.jump_m)
+    outlier = objects & measured & _jumps(depth, seg, measured & objects, config.jump_m)
     seg[outlier] = 0
     objects = objects & ~outlier
     known = measured & objects
