@@ -92,6 +92,8 @@ def object_move(look: dict, model: ObjectModel) -> tuple[np.ndarray, float, str]
         turn = object_motion(before, now, ends=False)[1]
         if abs(turn) <= REPAIRED_MAX_START_DEG:
             fit["turn_hint"] = turn
+    if whole and not differ and "turn_hint" in fit and REPAIRED_START_AT_CENTRES:
+        fit["center_hint"] = now.center
     moved = registered_motion(before, model, **fit) if (look["whole"] or before.measurable) else None
     if whole and not differ:  # both whole, registered on a repaired view: the frames where it does not fit
         return (*object_motion(before, now), "frames") if moved is None else (*moved, "registered: both whole")
@@ -116,6 +118,10 @@ REPAIRED_TURN_START = True
 #: centre is off by 1-3 mm, and a still charger's two frames read a move of 3-7 mm
 #: (PlugCharger-v1 seed 2009), which the re-grasp followed.
 REPAIRED_REGISTER_WHOLE = True
+#: ... and, there, from the shift between the two frames' centres, where it started from the
+#: first fit's (from no move): on filled top faces that fit stalls short of a long push (a charger
+#: pushed 22 mm, PlugCharger-v1 seed 2005, read 15 mm from no move; its re-grasp, at 18.9, missed).
+REPAIRED_START_AT_CENTRES = True
 #: ... from a turn of at most this (deg): an object the approach pushes turns a few degrees (the
 #: ring up to 11), and the frames' turn was up to 7.6 deg off.
 REPAIRED_MAX_START_DEG = 30.0
@@ -146,8 +152,8 @@ def register_2d(src: np.ndarray, dst: np.ndarray, iterations: int = 30, inlier: 
     return r, t, float(np.sqrt(np.mean(d ** 2))), float(np.mean(d <= inlier))
 
 
-def registered_motion(before, model: ObjectModel, max_rms: float = 0.0025,
-                      min_inliers: float = 0.85, turn_hint: float | None = None) -> tuple[np.ndarray, float] | None:
+def registered_motion(before, model: ObjectModel, max_rms: float = 0.0025, min_inliers: float = 0.85,
+                      turn_hint: float | None = None, center_hint=None) -> tuple[np.ndarray, float] | None:
     """The object's move (shift of ``before.center`` (2,), turn deg) from its whole frame
     ``before`` (:class:`~.object_frame.ObjectFrame`, with its points) to a view ``model`` that
     sees a part of it: what is seen now, registered onto the points seen then (2-D ICP); ``None``
@@ -157,17 +163,22 @@ def registered_motion(before, model: ObjectModel, max_rms: float = 0.0025,
 
     ``turn_hint`` (deg; on noisy views, the turn between the two frames' axes): the fit is run
     again from that turn, holding where the first fit put what is seen now, and that fit is taken
-    when it passes (see :data:`REPAIRED_TURN_START`)."""
+    when it passes (see :data:`REPAIRED_TURN_START`); with ``center_hint`` (the object's centre
+    now, from a frame that sees it whole) that fit starts from the two centres' shift instead
+    (:data:`REPAIRED_START_AT_CENTRES`)."""
     if before.points is None or len(model.points) < 20:
         return None
     # now -> then, inverted: then -> now, ``p -> r p + t``
     src, dst = model.points[:, :2].astype(np.float64), np.asarray(before.points, dtype=np.float64)
     r, t, rms, share = register_2d(src, dst)
     if turn_hint is not None:
-        a = np.radians(-turn_hint)
-        r0 = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        r0 = _rotation_2d(-turn_hint)
         mid = src.mean(0)
-        r2, t2, rms2, share2 = register_2d(src, dst, start=(r0, r @ mid + t - r0 @ mid))
+        starts = [r @ mid + t - r0 @ mid]
+        if center_hint is not None:
+            starts.append(np.asarray(before.center, np.float64) - r0 @ np.asarray(center_hint, np.float64))
+        fits = [register_2d(src, dst, start=(r0, t0)) for t0 in starts]
+        r2, t2, rms2, share2 = min(fits, key=lambda f: f[2])
         if rms2 <= max_rms and share2 >= min_inliers:
             r, t, rms, share = r2, t2, rms2, share2
     if rms > max_rms or share < min_inliers:
@@ -213,11 +224,16 @@ def object_motion(before, after, ends: bool = True) -> tuple[np.ndarray, float]:
 def moved_with(pose: np.ndarray, before_center: np.ndarray, shift: np.ndarray, turn_deg_: float) -> np.ndarray:
     """``pose`` (4, 4) carried along with an object that turned by ``turn_deg_`` about the vertical
     through ``before_center`` and then shifted by ``shift`` (xy)."""
-    a = np.radians(turn_deg_)
     rz = np.eye(4)
-    rz[:2, :2] = [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]
+    rz[:2, :2] = _rotation_2d(turn_deg_)
     move = np.eye(4)
     move[:2, 3] = np.asarray(before_center) + np.asarray(shift)
     back = np.eye(4)
     back[:2, 3] = -np.asarray(before_center)
     return move @ rz @ back @ pose
+
+
+def _rotation_2d(deg: float) -> np.ndarray:
+    """(2, 2) the rotation by ``deg`` (counter-clockwise)."""
+    a = np.radians(deg)
+    return np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])

@@ -225,6 +225,11 @@ REPAIRED_STRAIGHT_RATIO = 0.35
 #: touching bins may span and still count as touched: a thin noisy rim's outline drops a pixel here
 #: and there, which left the bins under it empty and its patch short.
 REPAIRED_PATCH_GAP = 2
+#: On a repaired view, the object's top under a pad is the slab's point of this rank from the top
+#: (0: the highest), not the highest: a point 1 mm above PlugCharger-v1's top face (seed 2005,
+#: the next ones within 0.1 mm of the exact top) read a shallow grasp's overlap as 6.0 mm, past
+#: ``min_overlap``, where the exact view read 5.0 and corrected it.
+REPAIRED_TOP_RANK = 2
 
 
 def _fill_gaps(touch: np.ndarray, longest: int) -> np.ndarray:
@@ -355,6 +360,9 @@ def assess(model: ObjectModel, poses: np.ndarray, half_span: float,
     # Height overlap of the pads with the object, along the approach.
     tip = c.pad_half_length
     top = np.where(slab, qz, inf).min(1)  # the highest slab point (the approach points down)
+    if model.robust and qz.shape[1] > REPAIRED_TOP_RANK:  # a flying point or two above the top face
+        ranked = np.partition(np.where(slab, qz, inf), REPAIRED_TOP_RANK, axis=1)[:, REPAIRED_TOP_RANK]
+        top = np.where(np.isfinite(ranked), ranked, top)
     down = -rot[:, 2, 2]  # how vertical the approach is
     support_q = np.where(down > 0.5, (pos[:, 2] - c.support_z) / np.maximum(down, 1e-6), inf)
     overlap = np.minimum(tip, support_q) - np.maximum(-tip, top)

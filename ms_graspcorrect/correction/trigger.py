@@ -4,8 +4,9 @@ An env triggers at the step whose action commands the jaws to close (gripper com
 ``close_below``; ManiSkill's Panda: -1 closed, +1 open) while both finger joints are open (above
 ``open_above``) and a movable object lies between the jaws: at least ``min_pixels`` pixels of the
 hand camera's frame belong to a movable (dynamic) actor and, back-projected with their depth, fall
-inside the jaws' box in the TCP frame (across the pads' width plus a margin, within the jaws'
-present span along the closing axis, from a little above the pads to the fingertips).
+inside the jaws' box in the TCP frame (across the pads' width plus a margin, wider on a frame
+repaired for imperfect sensing, within the jaws' present span along the closing axis, from a
+little above the pads to the fingertips).
 
 Nothing here reads an object's pose from the simulator: which segmentation ids are movable comes
 from the scene's structure (its dynamic actors), the rest from the camera, the TCP link and the
@@ -38,6 +39,12 @@ class TriggerConfig:
     open_above: float = 0.015
     min_pixels: int = 12
     margin: float = 0.006  # m, added to the pads' half-width across them
+    #: m, the margin on a repaired frame (imperfect sensing): a segmenter's boundary error and a
+    #: depth camera's dropout at the object's edge take its outermost pixels, the ones nearest a
+    #: finger. On SortShape-v2 seed 2006 a shape beside the pads held 10-13 px of the exact box
+    #: and 0-4 of the noisy one; with 9 mm, 48-54 (the exact hook corrected it; the noisy one
+    #: never triggered).
+    repaired_margin: float = 0.009
     pad_half_width: float = 0.009
     above: float = 0.03  # m above the TCP (toward the hand) that still counts as between the jaws
     below: float = 0.012  # m below the TCP: the fingertips
@@ -70,7 +77,8 @@ class GraspTrigger:
         tcp = u.agent.tcp.pose.to_transformation_matrix()[b].cpu().numpy().astype(np.float64)
         q = (world - tcp[:3, 3]) @ tcp[:3, :3]
         half_span = float(u.agent.robot.get_qpos()[b, -2:].mean())
-        inside = ((np.abs(q[:, 0]) <= c.pad_half_width + c.margin) & (np.abs(q[:, 1]) <= half_span)
+        margin = c.margin if frame.measured is None else c.repaired_margin
+        inside = ((np.abs(q[:, 0]) <= c.pad_half_width + margin) & (np.abs(q[:, 1]) <= half_span)
                   & (q[:, 2] >= -c.above) & (q[:, 2] <= c.below))
         ids, counts = np.unique(seg[ys[inside], xs[inside]], return_counts=True)
         return {int(i): int(n) for i, n in zip(ids, counts) if n >= c.min_pixels}

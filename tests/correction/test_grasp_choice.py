@@ -68,6 +68,22 @@ def test_too_shallow_and_too_wide_grasps_are_unstable():
     assert narrow_jaws.reason[0] == "too-wide"
 
 
+def test_a_flying_point_above_a_repaired_top_face_does_not_deepen_a_shallow_grasp():
+    """The pads overlap a cube's top 5.5 mm (too shallow); one pixel under them reads 1.5 mm
+    higher (a stereo camera's noise). On the exact view that pixel is the top, and the grasp
+    passes; on a repaired one the top is the slab's third highest point, and it stays shallow."""
+    from dataclasses import replace
+
+    cube = model_of(**CUBE)
+    points = cube.points.copy()
+    points[np.argmin(np.linalg.norm(points[:, :2], axis=1)), 2] += 0.0015  # the point nearest the centre
+    flying = replace(cube, points=points)
+    grasp = top_down_tcp(0, 0, 0.04 - 0.0055 + 0.0095, 90)[None]
+    assert assess(flying, grasp, half_span=0.04).stable[0]  # exact rules: the point is the top
+    shallow = assess(replace(flying, robust=True), grasp, half_span=0.04)
+    assert shallow.reason[0] == "too-shallow" and shallow.overlap[0] == pytest.approx(0.0055, abs=0.0005)
+
+
 def test_the_gate_keeps_a_stable_grasp_and_corrects_only_the_turn():
     m = model_of(**CUBE)
     kept = choose_grasp(m, top_down_tcp(0.008, 0.005, 0.02, 95), half_span=0.04)

@@ -156,3 +156,29 @@ def test_a_still_object_seen_whole_twice_is_registered_not_read_off_its_two_fram
     monkeypatch.setattr(look_again, "REPAIRED_REGISTER_WHOLE", True)
     shift, turn, how = look_again.object_move(look, now)
     assert how == "registered: both whole" and np.linalg.norm(shift) < 0.001 and abs(turn) < 1.0
+
+
+def test_a_long_push_seen_whole_twice_is_registered_from_the_frames_centres(monkeypatch):
+    """A charger pushed 21 mm by the approach, seen whole by both noisy looks: registered from no
+    move, the filled top faces slide along each other and the fit stalls about halfway; started
+    from the shift between the two frames' centres, it lands within 1.5 mm of the push."""
+    box = dict(length=0.06, width=0.03, height=0.02, camera_xy=(0.0, 0.0))
+
+    def noisy(view: ObjectView, rng) -> ObjectModel:
+        m = replace(ObjectModel.from_view(view), robust=True, complete=True)
+        pts = m.points.copy()
+        pts[:, :2] += rng.normal(0.0, 0.0015, (len(pts), 2))
+        return replace(m, points=pts)
+
+    push = np.array([0.02, 0.007])
+    errors = {False: [], True: []}
+    for seed in range(5):
+        rng = np.random.default_rng(seed)
+        look = dict(frame=ObjectFrame.from_model(noisy(box_view(**box, yaw_deg=20.0), rng)), whole=True)
+        now = noisy(box_view(**box, yaw_deg=18.0, center=tuple(push)), rng)
+        for flag in errors:
+            monkeypatch.setattr(look_again, "REPAIRED_START_AT_CENTRES", flag)
+            shift, _, how = look_again.object_move(look, now)
+            errors[flag].append(1000 * np.linalg.norm(shift - push) if how == "registered: both whole" else np.nan)
+    assert np.nanmin(errors[False]) > 5.0  # stalled 9-13 mm short
+    assert max(errors[True]) < 1.5

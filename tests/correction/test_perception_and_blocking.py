@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 import pytest
+import torch
 from mani_skill.utils.structs.actor import Actor
 
 from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
@@ -222,3 +223,36 @@ def test_the_record_history_is_bounded(state_env):
             outcomes += [r["outcome"] for r in info.get("graspcorrect", []) if r["outcome"] != "pending"]
     assert len(outcomes) == 3, outcomes
     assert hooked.records.maxlen == 2 and [r.episode for r in hooked.records] == [1, 2]
+
+
+def test_on_a_repaired_frame_the_trigger_sees_an_object_by_the_pads_edge(state_env):
+    """A cube 7.5 mm past the side of the pads: outside the exact trigger's box (6 mm), inside a
+    repaired frame's (9 mm), whose noisy mask and depth lose the object's outermost pixels (a shape
+    beside the pads, SortShape-v2 seed 2006, left 0-4 px of the noisy box where the exact one had
+    10-13)."""
+    from dataclasses import replace
+
+    from mani_skill.utils.structs.pose import Pose
+
+    from ms_graspcorrect.cameras import capture
+    from ms_graspcorrect.correction.trigger import GraspTrigger
+    from ms_graspcorrect.grasp_moment import HAND_CAMERA
+
+    env = state_env("StackCube-v1")
+    env.reset(seed=0)
+    u = env.unwrapped
+    tcp = u.agent.tcp.pose.to_transformation_matrix()[0].cpu().numpy()
+    trigger = GraspTrigger()
+    c, half = trigger.config, 0.02
+    x_dir = tcp[:3, 0] / np.linalg.norm(tcp[:3, 0])
+    yaw = np.arctan2(x_dir[1], x_dir[0])
+    p = tcp[:3, 3] + x_dir * (c.pad_half_width + 0.0075 + half) - np.array([0, 0, 0.004 + half])
+    q = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+    u.cubeA.set_pose(Pose.create_from_pq(torch.tensor([p], dtype=torch.float32), torch.tensor([q], dtype=torch.float32)))
+    u.cubeB.set_pose(Pose.create_from_pq(torch.tensor([[0.3, 0.3, 0.02]]), torch.tensor([[1.0, 0, 0, 0]])))
+    frame = capture(env, [HAND_CAMERA])[HAND_CAMERA]
+    cube = int(u.cubeA.per_scene_id[0])
+    assert (frame.segmentation[0] == cube).sum() > 200  # in view
+    assert cube not in trigger.between_jaws(env, frame, 0)
+    repaired = replace(frame, measured=frame.depth > 0)
+    assert trigger.between_jaws(env, repaired, 0).get(cube, 0) >= c.min_pixels
