@@ -118,9 +118,10 @@ REPAIRED_TURN_START = True
 #: centre is off by 1-3 mm, and a still charger's two frames read a move of 3-7 mm
 #: (PlugCharger-v1 seed 2009), which the re-grasp followed.
 REPAIRED_REGISTER_WHOLE = True
-#: ... and, there, from the shift between the two frames' centres, where it started from the
-#: first fit's (from no move): on filled top faces that fit stalls short of a long push (a charger
-#: pushed 22 mm, PlugCharger-v1 seed 2005, read 15 mm from no move; its re-grasp, at 18.9, missed).
+#: ... and, there, from the shift between the two frames' centres too, the fit of lower rms taken,
+#: not only from the first fit's (from no move): on filled top faces that fit stalls short of a
+#: long push (a charger pushed 22 mm, PlugCharger-v1 seed 2005, read 18.9 mm, and its re-grasp
+#: missed). It cost a held-out episode (seed 3006, docs/results.md).
 REPAIRED_START_AT_CENTRES = True
 #: ... from a turn of at most this (deg): an object the approach pushes turns a few degrees (the
 #: ring up to 11), and the frames' turn was up to 7.6 deg off.
