@@ -171,20 +171,13 @@ def _local_plane(depth: np.ndarray, sel: np.ndarray, k: int, where: np.ndarray) 
     return full
 
 
-def _not_jumps(depth: np.ndarray, mask: np.ndarray, core: np.ndarray, config: PerceptionConfig) -> np.ndarray:
-    """The ``core`` pixels whose depth is within ``jump_m`` of the median of their 3x3 core
-    neighbours (the outlier rule of step 2, applied to the core alone): the depth range of
-    :func:`off_surface` is taken from these."""
-    return core & ~_jumps(depth, mask.astype(np.int32), core, config.jump_m)
-
-
 def off_surface(depth: np.ndarray, core: np.ndarray, config: PerceptionConfig,
                 where: np.ndarray | None = None, envelope: np.ndarray | None = None) -> np.ndarray:
     """(H, W) bool, at the ``where`` pixels (default: all): depths off the object's surface near them, the surface given by its ``core``
     pixels (measured, well inside its mask): more than ``margin_m`` from the plane through the core
     in the ``window_px`` window *and* outside the core's depth range there widened by ``margin_m``
     (the range from the ``envelope`` pixels where given: the hook passes the core's pixels that
-    are not jumps, :func:`_not_jumps`).
+    are not jumps, step 2's rule applied to the core alone, :func:`_jumps`).
     The plane keeps a steep wall seen obliquely (a cup's side: its depth changes by millimetres a
     pixel); the range keeps a thin rim beside a deep inside (a mug's, where the plane through rim and
     inside misses both). The first version, the core's mean depth (``band_test="mean"``), cleared
@@ -249,7 +242,8 @@ def refine_masks(depth: np.ndarray, seg: np.ndarray, objects: np.ndarray, free: 
         band = mask & ~core & (n_obj > 0)
         if c.band_test == "surface":
             inner = core & measured
-            off = off_surface(depth, inner, c, where=band & measured, envelope=_not_jumps(depth, mask, inner, c))
+            steady = inner & ~_jumps(depth, mask.astype(np.int32), inner, c.jump_m)  # the range from these
+            off = off_surface(depth, inner, c, where=band & measured, envelope=steady)
         else:
             off = np.abs(depth - d_obj) > c.margin_m
         out[band & (~measured | off)] = 0

@@ -81,9 +81,10 @@ def object_move(look: dict, model: ObjectModel) -> tuple[np.ndarray, float, str]
     before, now = look["frame"], ObjectFrame.from_model(model)
     whole = (model.complete or now.measurable) and (look["whole"] or before.measurable)
     differ = whole and model.robust and before.circle != now.circle
+    both_whole = whole and not differ
     axes = not (before.circle or now.circle) and before.period_deg is not None and now.period_deg is not None
     register_whole = model.robust and REPAIRED_REGISTER_WHOLE and axes
-    if whole and not differ and not register_whole:
+    if both_whole and not register_whole:
         return (*object_motion(before, now), "frames")
     fit = dict(max_rms=REPAIRED_MAX_RMS, min_inliers=REPAIRED_MIN_INLIERS) if model.robust else {}
     if model.robust and REPAIRED_TURN_START and axes:
@@ -92,10 +93,10 @@ def object_move(look: dict, model: ObjectModel) -> tuple[np.ndarray, float, str]
         turn = object_motion(before, now, ends=False)[1]
         if abs(turn) <= REPAIRED_MAX_START_DEG:
             fit["turn_hint"] = turn
-    if whole and not differ and "turn_hint" in fit and REPAIRED_START_AT_CENTRES:
+    if both_whole and "turn_hint" in fit and REPAIRED_START_AT_CENTRES:
         fit["center_hint"] = now.center
     moved = registered_motion(before, model, **fit) if (look["whole"] or before.measurable) else None
-    if whole and not differ:  # both whole, registered on a repaired view: the frames where it does not fit
+    if both_whole:  # registered on a repaired view: the frames where it does not fit
         return (*object_motion(before, now), "frames") if moved is None else (*moved, "registered: both whole")
     return None if moved is None else (*moved, "registered: frames differ" if differ else "registered")
 
@@ -165,8 +166,8 @@ def registered_motion(before, model: ObjectModel, max_rms: float = 0.0025, min_i
     ``turn_hint`` (deg; on noisy views, the turn between the two frames' axes): the fit is run
     again from that turn, holding where the first fit put what is seen now, and that fit is taken
     when it passes (see :data:`REPAIRED_TURN_START`); with ``center_hint`` (the object's centre
-    now, from a frame that sees it whole) that fit starts from the two centres' shift instead
-    (:data:`REPAIRED_START_AT_CENTRES`)."""
+    now, from a frame that sees it whole) it is also run from the two centres' shift, and the
+    fit of lower rms of the two is the one tested (:data:`REPAIRED_START_AT_CENTRES`)."""
     if before.points is None or len(model.points) < 20:
         return None
     # now -> then, inverted: then -> now, ``p -> r p + t``

@@ -359,9 +359,10 @@ def assess(model: ObjectModel, poses: np.ndarray, half_span: float,
 
     # Height overlap of the pads with the object, along the approach.
     tip = c.pad_half_length
-    top = np.where(slab, qz, inf).min(1)  # the highest slab point (the approach points down)
+    slab_z = np.where(slab, qz, inf)
+    top = slab_z.min(1)  # the highest slab point (the approach points down)
     if model.robust and qz.shape[1] > REPAIRED_TOP_RANK:  # a flying point or two above the top face
-        ranked = np.partition(np.where(slab, qz, inf), REPAIRED_TOP_RANK, axis=1)[:, REPAIRED_TOP_RANK]
+        ranked = np.partition(slab_z, REPAIRED_TOP_RANK, axis=1)[:, REPAIRED_TOP_RANK]
         top = np.where(np.isfinite(ranked), ranked, top)
     down = -rot[:, 2, 2]  # how vertical the approach is
     support_q = np.where(down > 0.5, (pos[:, 2] - c.support_z) / np.maximum(down, 1e-6), inf)
