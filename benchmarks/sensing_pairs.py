@@ -18,22 +18,17 @@ docs/results.md ("What the second look now reads") quotes it. Reads rows only: a
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
 
 from ms_graspcorrect.correction.stability import StabilityConfig
+from ms_graspcorrect.jsonl import read_results
 
 
 def rows(folder: str, condition: str) -> dict[tuple[str, int], dict]:
-    out = {}
-    for path in sorted(Path(folder).glob("*/episodes.jsonl")):
-        for line in path.read_text().splitlines():
-            r = json.loads(line)
-            if r["condition"] == condition:
-                out[(r["task"], r["seed"])] = r
-    return out
+    return {(r["task"], r["seed"]): r for path in sorted(Path(folder).glob("*/episodes.jsonl"))
+            for r in read_results(path) if r["condition"] == condition}
 
 
 def main() -> None:

@@ -28,6 +28,14 @@ def _shot(center, yaw_deg=20.0, view: ObjectView | None = None) -> CameraFrame:
                        np.eye(4, dtype=np.float32)[None], measured=(v.depth > 0)[None])
 
 
+def _noisy(view: ObjectView, rng, complete: bool = True) -> ObjectModel:
+    """A repaired view's model of ``view`` with every point 1.5 mm off in the plane (a noisy camera)."""
+    m = replace(ObjectModel.from_view(view), robust=True, complete=complete)
+    pts = m.points.copy()
+    pts[:, :2] += rng.normal(0.0, 0.0015, (len(pts), 2))
+    return replace(m, points=pts)
+
+
 def _model(frame: CameraFrame) -> ObjectModel:
     mask = frame.segmentation[0] == TARGET
     return ObjectModel.before_grasp(ObjectView.from_frame(frame, mask), frame.segmentation[0], np.array([1]), np.eye(4))
@@ -56,20 +64,14 @@ def test_a_noisy_second_look_follows_a_turn_a_fit_from_no_turn_stalls_on(monkeyp
     the second look. With every point 1.5 mm off (a noisy camera), the registration from no turn
     stalls short of it (the top face's points slide along each other); from the frames' turn it
     follows the ring."""
-    def noisy(view: ObjectView, rng, complete: bool = True) -> ObjectModel:
-        m = replace(ObjectModel.from_view(view), robust=True, complete=complete)
-        pts = m.points.copy()
-        pts[:, :2] += rng.normal(0.0, 0.0015, (len(pts), 2))
-        return replace(m, points=pts)
-
     view = box_view(**RING, yaw_deg=35.0, center=(0.008, 0.004), camera_xy=(0.0, 0.0))
     cut = replace(view, mask=view.mask & (np.arange(view.mask.shape[1]) >= 70)[None])
     stalled, followed = [], []
     for seed in range(6):  # six noise draws
         rng = np.random.default_rng(seed)
-        look = dict(frame=ObjectFrame.from_model(noisy(box_view(**RING, yaw_deg=20.0, camera_height=0.45), rng)),
+        look = dict(frame=ObjectFrame.from_model(_noisy(box_view(**RING, yaw_deg=20.0, camera_height=0.45), rng)),
                     whole=True)
-        now = noisy(cut, rng, complete=False)
+        now = _noisy(cut, rng, complete=False)
         for flag, out in ((False, stalled), (True, followed)):
             monkeypatch.setattr(look_again, "REPAIRED_TURN_START", flag)
             shift, turn, how = look_again.object_move(look, now)
@@ -164,18 +166,12 @@ def test_a_long_push_seen_whole_twice_is_registered_from_the_frames_centres(monk
     from the shift between the two frames' centres, it lands within 1.5 mm of the push."""
     box = dict(length=0.06, width=0.03, height=0.02, camera_xy=(0.0, 0.0))
 
-    def noisy(view: ObjectView, rng) -> ObjectModel:
-        m = replace(ObjectModel.from_view(view), robust=True, complete=True)
-        pts = m.points.copy()
-        pts[:, :2] += rng.normal(0.0, 0.0015, (len(pts), 2))
-        return replace(m, points=pts)
-
     push = np.array([0.02, 0.007])
     errors = {False: [], True: []}
     for seed in range(5):
         rng = np.random.default_rng(seed)
-        look = dict(frame=ObjectFrame.from_model(noisy(box_view(**box, yaw_deg=20.0), rng)), whole=True)
-        now = noisy(box_view(**box, yaw_deg=18.0, center=tuple(push)), rng)
+        look = dict(frame=ObjectFrame.from_model(_noisy(box_view(**box, yaw_deg=20.0), rng)), whole=True)
+        now = _noisy(box_view(**box, yaw_deg=18.0, center=tuple(push)), rng)
         for flag in errors:
             monkeypatch.setattr(look_again, "REPAIRED_START_AT_CENTRES", flag)
             shift, _, how = look_again.object_move(look, now)
