@@ -8,8 +8,10 @@ grasp it believes: the reference grasp on the ring as it lay at reset).
 Prints a row per episode: the hook's outcome, the ring's centre in the hand minus where the plan
 has it (mm, along the wall (TCP x), across it (TCP y, the closing axis), depth (TCP z)), its yaw
 error (deg, modulo its 90 deg symmetry) three steps after the correction's jaws closed (twelve
-after a kept grasp's close), and the success; then how many re-grasps hold the ring within 2.5 mm
-in the hand's plane and how many episodes succeed. docs/results.md (InsertPeg-v2) and docs/history/results_rounds_1-8.md ("Eighth round") quote it.
+after a kept grasp's close), how far the hand then is above the correction's target (mm: a hand
+held over :data:`HELD_HIGH_MM` above it was stopped on the way down by a finger on the ring), and
+the success; then how many re-grasps hold the ring within 2.5 mm in the hand's plane, how many
+episodes succeed, and the successes of the re-grasps held high against those at their target. docs/results.md (InsertPeg-v2) and docs/history/results_rounds_1-8.md ("Eighth round") quote it.
 
 Under realistic sensing it also tells where the error comes from (docs/results.md, "Realistic
 sensing", fourth round): ``--truth frame`` hands the hook the ring's true centre and axes in
@@ -19,6 +21,11 @@ last table counts successes by how far along the wall the ring sits in the hand:
 
     .venv/bin/python benchmarks/ring_in_hand.py --condition with-realistic --seeds 0-9 1000-1009 2000-2009
     .venv/bin/python benchmarks/ring_in_hand.py --condition with-realistic --truth look --seeds 0-9 1000-1009 2000-2009
+
+``--open-as-assessed`` (diagnostics too) has the re-grasp open the jaws only as wide as the
+stability model judged the grasp with (the fingers' opening at t(g)), not to the policy's last
+open command: what the exact hook's InsertPeg-v2 successes owe to an inner finger that comes down
+on the ring's far wall (docs/results.md, "What InsertPeg-v2's exact gain is made of").
 """
 
 from __future__ import annotations
@@ -39,6 +46,9 @@ from ms_graspcorrect.envs import episode_steps, make_env
 from ms_graspcorrect.evaluation.with_without import hook_for
 
 TASK = "InsertPeg-v2"
+#: A re-grasp whose TCP ends this far (mm) above its target once the jaws closed was stopped on the
+#: way down: a finger came down on the ring (its far wall, for the finger that goes into the hole).
+HELD_HIGH_MM = 3.0
 
 
 def _matrix(pose) -> np.ndarray:
@@ -78,6 +88,25 @@ def plant_truth(kinds: list[str], ring_at_reset, ring_now) -> None:
         look_again.object_move = true_move
 
 
+def open_as_assessed(env) -> None:
+    """Diagnostics: the re-grasp opens the jaws only as wide as the stability model judged it (the
+    fingers' opening at t(g), ``half_span``), not to the policy's last open command (22.5 mm a
+    finger, where the policy's own fingers had lagged to 18-20 mm). Both of the correction's
+    plans (the first and the second look's) are patched; the hook itself is unchanged."""
+    u = env.unwrapped
+    cfg = u.agent.controller.controllers["gripper"].config
+    at_grasp = {}
+    plan = hook_module.plan_regrasp
+
+    def narrower(env_, ik, b, tcp, corrected, opening, close_cmd, *a, retreat: bool = True, **kw):
+        if retreat:  # the correction's first plan, made at t(g)
+            at_grasp[b] = float(u.agent.robot.get_qpos()[b, -2:].mean())
+        cmd = 2 * (at_grasp[b] - cfg.lower) / (cfg.upper - cfg.lower) - 1
+        return plan(env_, ik, b, tcp, corrected, min(opening, cmd), close_cmd, *a, retreat=retreat, **kw)
+
+    hook_module.plan_regrasp = look_again.plan_regrasp = narrower
+
+
 def seeds_of(specs: list[str]) -> list[int]:
     out = []
     for s in specs:
@@ -93,6 +122,8 @@ def main() -> None:
     p.add_argument("--seeds", nargs="+", default=["0-9"])
     p.add_argument("--truth", nargs="*", default=[], choices=["frame", "look"],
                    help="diagnostics: the ring's true frame and/or second-look move in place of the measured ones")
+    p.add_argument("--open-as-assessed", action="store_true",
+                   help="diagnostics: the re-grasp opens the jaws only as wide as the stability model judged it")
     args = p.parse_args()
     env = make_env(TASK, max_episode_steps=episode_steps(TASK))
     u = env.unwrapped
@@ -100,16 +131,19 @@ def main() -> None:
     policy = load_policy(args.policy, hook, TASK)
     at_reset = {}
     plant_truth(args.truth, lambda: at_reset["ring"], lambda: _matrix(u.ring.pose))
+    if args.open_as_assessed:
+        open_as_assessed(env)
     held, regrasps, wins, n = 0, 0, 0, 0
     by_along = Counter()  # (|along| mm, rounded down, at most 4; success) of re-grasps on the planned wall
-    print("| seed | outcome | ring in hand - planned (mm: along, across, depth; deg) | success |")
-    print("|---|---|---|---|")
+    by_height = Counter()  # (the hand held above its target; success) of re-grasps on the planned wall
+    print("| seed | outcome | ring in hand - planned (mm: along, across, depth; deg) | hand above its target (mm) | success |")
+    print("|---|---|---|---|---|")
     for seed in seeds_of(args.seeds):
         obs, _ = hook.reset(seed=seed, options=dict(reconfigure=True))
         policy.reset(seed)
         at_reset["ring"] = _matrix(u.ring.pose)
         planned = np.linalg.inv(_matrix(grasp_spec(u).reference_grasp())) @ at_reset["ring"]
-        outcome, error, measure_at, info = None, None, None, {}
+        outcome, error, measure_at, info, target_z, above = None, None, None, {}, None, None
         for t in range(episode_steps(TASK) + 30):
             action = torch.zeros(1, 8) if hook.correcting.any() else policy.act(obs)
             obs, _, term, trunc, info = hook.step(action)
@@ -117,8 +151,11 @@ def main() -> None:
                 if rec["outcome"] != "pending" and outcome is None:
                     outcome = rec["outcome"]
                     measure_at = t + (3 if outcome == "corrected" else 12)
+                    target_z = rec["corrected_tcp"][2][3] if rec.get("corrected_tcp") else None
             if t == measure_at:
                 error = _ring_error(_matrix(u.agent.tcp.pose), _matrix(u.ring.pose), planned)
+                if target_z is not None:
+                    above = round((float(u.agent.tcp.pose.p[0, 2]) - target_z) * 1000, 1)
             if bool(term.any() or trunc.any()):
                 break
         ok = bool(info["success"][0])
@@ -128,12 +165,17 @@ def main() -> None:
             held += float(np.hypot(error[0], error[1])) <= 2.5
             if abs(error[1]) < 5:  # on the wall the plan has (not the far one: 40 mm across)
                 by_along[(min(int(abs(error[0])), 4), ok)] += 1
-        print(f"| {seed} | {outcome} | {error} | {ok} |", flush=True)
+                if above is not None:
+                    by_height[(above > HELD_HIGH_MM, ok)] += 1
+        print(f"| {seed} | {outcome} | {error} | {above} | {ok} |", flush=True)
     print(f"\n{args.condition}{' with the true ' + ' and '.join(args.truth) if args.truth else ''}: {wins} of {n} "
           f"succeed; {held} of {regrasps} re-grasps hold the ring within 2.5 mm (in the hand's plane) of where the plan has it")
     print("\n| ring along the wall, off the plan (mm) | 0-1 | 1-2 | 2-3 | 3-4 | 4+ |\n|---|---|---|---|---|---|")
     print("| re-grasps on the planned wall that succeed | " + " | ".join(
         f"{by_along[(b, True)]} of {by_along[(b, True)] + by_along[(b, False)]}" for b in range(5)) + " |")
+    print(f"\n| re-grasps on the planned wall | hand held over {HELD_HIGH_MM:.0f} mm above its target | at its target |"
+          "\n|---|---|---|\n| succeed | " + " | ".join(
+              f"{by_height[(h, True)]} of {by_height[(h, True)] + by_height[(h, False)]}" for h in (True, False)) + " |")
     hook.close()
 
 

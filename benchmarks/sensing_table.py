@@ -1,6 +1,7 @@
 """The robustness table of docs/results.md: per task, without / with (exact sensing) / with
 (realistic sensing), the transitions of each hooked condition against the same episode without
-the hook, and the share of the exact gain kept under realistic sensing.
+the hook, the share of the exact gain kept under realistic sensing, and whether the task meets
+issue 30's bar (:data:`BAR_GAIN`).
 
     python benchmarks/sensing_table.py REALISTIC_ROWS EXACT_ROWS [EXACT_ROWS ...] [--oracle-rows ROWS ...]
 
@@ -8,7 +9,9 @@ REALISTIC_ROWS: episodes.jsonl files (or folders holding one) with condition ``w
 EXACT_ROWS: those with ``without`` and ``with`` for the same tasks, policies and seeds (and
 ``oracle`` where they hold it: the gap closed toward it, (with - without) / (oracle - without));
 ``--oracle-rows``: more rows of which only the ``oracle`` ones are read (an earlier hook's run,
-whose oracle re-grasps at the reference grasp just the same).
+whose oracle re-grasps at the reference grasp just the same). The folders may be given in any
+split (each row is placed by its condition); where two hold a row of the same episode and
+condition, the one listed first is read.
 """
 
 from __future__ import annotations
@@ -20,12 +23,22 @@ from pathlib import Path
 from ms_graspcorrect.evaluation.with_without import transitions
 from ms_graspcorrect.jsonl import read_results
 
+#: Issue 30's bar, per task: at most one success lost in 30 (one, in fewer episodes), and at least
+#: this share of the exact gain kept.
+BAR_GAIN = 0.75
+
 
 def _rows(paths: list[str]) -> list[dict]:
-    out = []
+    """The rows of ``paths``; an episode's row of one condition found in more than one of them is
+    taken from the first (list newer rows before older ones of the same episodes)."""
+    seen, out = set(), []
     for p in paths:
         p = Path(p)
-        out += read_results(p / "episodes.jsonl" if p.is_dir() else p)
+        for r in read_results(p / "episodes.jsonl" if p.is_dir() else p):
+            key = (r["task"], r["policy"], r["condition"], r["seed_set"], r["episode"])
+            if key not in seen:
+                seen.add(key)
+                out.append(r)
     return out
 
 
@@ -34,8 +47,8 @@ def table(realistic: list[dict], exact: list[dict]) -> str:
     for r in exact + realistic:
         by[(r["task"], r["policy"])].setdefault(r["condition"], {})[(r["seed_set"], r["episode"])] = r
     lines = ["| task | policy | n | without | with, exact | with, realistic | exact F->S / S->F | realistic F->S / S->F | "
-             "kept for perception | realistic gain / exact gain | oracle | gap closed, exact / realistic |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "kept for perception | realistic gain / exact gain | oracle | gap closed, exact / realistic | issue 30's bar |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     totals = defaultdict(int)
     for (task, policy), cond in sorted(by.items()):
         if "with-realistic" not in cond or "without" not in cond or "with" not in cond:
@@ -58,8 +71,11 @@ def table(realistic: list[dict], exact: list[dict]) -> str:
             oracle = f"{100 * o / n:.1f}"
             if o > s["without"]:
                 gap = f"{gain_e / (o - s['without']):.2f} / {gain_r / (o - s['without']):.2f}"
+        met = rsf <= max(1, n // 30) and (gain_e <= 0 or gain_r >= BAR_GAIN * gain_e)
         lines.append(f"| {task} | {name} | {n} | {pct['without']} | {pct['with']} | **{pct['with-realistic']}** | "
-                     f"{efs} / {esf} | {rfs} / {rsf} | {kept} | {ratio} | {oracle} | {gap} |")
+                     f"{efs} / {esf} | {rfs} / {rsf} | {kept} | {ratio} | {oracle} | {gap} | {'met' if met else 'not met'} |")
+        totals["met"] += met
+        totals["tasks"] += 1
         for c, v in s.items():
             totals[c] += v
         totals["n"] += n
@@ -69,7 +85,7 @@ def table(realistic: list[dict], exact: list[dict]) -> str:
         ge, gr = totals["with"] - totals["without"], totals["with-realistic"] - totals["without"]
         lines.append(f"| all | | {n} | {100 * totals['without'] / n:.1f} | {100 * totals['with'] / n:.1f} | "
                      f"**{100 * totals['with-realistic'] / n:.1f}** | | {totals['lost']} lost in all | | "
-                     f"{gr / ge:.2f} | | |" if ge > 0 else "")
+                     f"{gr / ge:.2f} | | | {totals['met']} of {totals['tasks']} |" if ge > 0 else "")
     return "\n".join(lines)
 
 
@@ -80,6 +96,6 @@ if __name__ == "__main__":
     if len(args) < 2:
         sys.exit(__doc__)
     oracle = [r for r in _rows(extra) if r["condition"] == "oracle"]
-    rows = oracle + _rows(args[1:]) + _rows([args[0]])
+    rows = oracle + _rows(args)  # the positional rows' oracle, where they hold one, over --oracle-rows'
     real = [r for r in rows if r["condition"] == "with-realistic"]
     print(table(real, [r for r in rows if r["condition"] in ("without", "with", "oracle")]))

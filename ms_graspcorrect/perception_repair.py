@@ -64,6 +64,11 @@ class PerceptionConfig:
         min_confidence: below this target confidence on o_t(g)-W the hook looks at earlier
             frames, and keeps the policy's grasp when none reaches it.
         retries: how many earlier frames it looks at.
+        second_view: what a second view before a correction does where it keeps the policy's
+            grasp (:meth:`~ms_graspcorrect.correction.seeing.HookEyes.second_view_keeps`):
+            ``record`` (default: its verdict goes in the record, the correction goes ahead) or
+            ``keep`` (the policy's grasp is kept: the first rounds' behaviour). On 620 realistic
+            episodes keeping cost 7 successes and saved 1 (docs/sensing.md, item 5).
     """
 
     repair: str = "auto"
@@ -76,10 +81,13 @@ class PerceptionConfig:
     fill_iterations: int = 6
     min_confidence: float = 0.6
     retries: int = 2
+    second_view: str = "record"
 
     def __post_init__(self):
         if self.repair not in ("auto", "always", "never"):
             raise ValueError(f"repair must be 'auto', 'always' or 'never'; got {self.repair!r}")
+        if self.second_view not in ("record", "keep"):
+            raise ValueError(f"second_view must be 'record' or 'keep'; got {self.second_view!r}")
         if self.band_test not in ("surface", "mean"):
             raise ValueError(f"band_test must be 'surface' or 'mean'; got {self.band_test!r}")
         if self.band_px < 0 or self.window_px < 3 or self.window_px % 2 == 0:

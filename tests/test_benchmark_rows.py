@@ -17,3 +17,18 @@ def test_sensing_pairs_reads_the_cited_rows():
     assert len(tables) == 2
     looks, grasps = (int(t.split("|")[1]) for t in tables)
     assert looks > 100 and grasps > 100  # most of 420 episodes pair
+
+
+def test_sensing_table_marks_each_task_against_the_bar_and_counts_them():
+    out = subprocess.run([sys.executable, "benchmarks/sensing_table.py",
+                          *(f"docs/results/realistic_sensing_round6/{d}" for d in ("v1", "v2", "stock")),
+                          *(f"docs/results/realistic_sensing_round3/exact/{d}" for d in ("v1", "v2", "stock"))],
+                         cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    rows = [line.split("|") for line in out.splitlines() if line.startswith("| ") and "-v" in line.split("|")[1]]
+    assert len(rows) == 14
+    for r in rows:  # met exactly when at most one success is lost and 75 % of the exact gain is kept
+        n, (without, exact, real), lost = int(r[3]), (float(r[i].strip(" *")) for i in (4, 5, 6)), int(r[8].split("/")[1])
+        gain_e, gain_r = round((exact - without) * n / 100), round((real - without) * n / 100)
+        assert r[13].strip() == ("met" if lost <= 1 and (gain_e <= 0 or gain_r >= 0.75 * gain_e) else "not met")
+    total = next(line for line in out.splitlines() if line.startswith("| all"))
+    assert f"{sum(r[13].strip() == 'met' for r in rows)} of 14" in total

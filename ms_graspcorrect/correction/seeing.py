@@ -70,17 +70,19 @@ class HookEyes:
         """Under imperfect sensing, before a correction: ``gate`` (the hook's gate alone on one frame:
         its choice where it keeps the policy's grasp, else ``None``) on the frame before the
         pre-grasp one (``rec.pre_frame_steps`` + 1), through its own noise. Where it keeps the
-        policy's grasp the two views disagree, and a verdict the camera cannot settle leaves the
-        grasp to the policy (``rec.perception["second_view"]``: ``keeps`` or ``agrees``). Never on
-        exact frames (``False``, nothing rendered)."""
+        policy's grasp the two views disagree (``rec.perception["second_view"]``: ``keeps`` or
+        ``agrees``); with ``perception.second_view == "keep"`` a verdict the camera cannot settle
+        then leaves the grasp to the policy (``True``), by default the correction goes ahead. Never
+        on exact frames (``False``, nothing rendered)."""
         if not self.repairs:
             return False
         shot = frame_steps_back(env, snapshots, twin, b, shadow, rec.pre_frame_steps + 1)
         keeps = shot is not None and gate(self.see(shot)) is not None
         rec.perception["second_view"] = "keeps" if keeps else "agrees"
-        if keeps:
+        if keeps and self.perception.second_view == "keep":
             rec.reason = f"perception-uncertain: a second view keeps the policy's grasp ({rec.reason})"
-        return keeps
+            return True
+        return False
 
     def first_trusted(self, shots, target_id: int) -> tuple[int, tuple, dict | None]:
         """(k, shot, confidence) of the first of ``shots`` (an iterable of ``(frame, ...)`` tuples,

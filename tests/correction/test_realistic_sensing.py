@@ -189,6 +189,42 @@ def test_too_poor_perception_keeps_the_policys_grasp(state_env):
     assert r["corrected_tcp"] is None and not r["perception"]["trusted"]
 
 
+def test_a_second_view_that_keeps_the_grasp_is_recorded_and_decides_only_when_asked(state_env):
+    from types import SimpleNamespace
+
+    from ms_graspcorrect.correction.seeing import HookEyes
+
+    env = state_env("StackBlocks-v1")
+    hooked = GraspCorrect(env, CorrectionConfig(compose_goal=False, sensing=REALISTIC))
+    expert = ScriptedExpert(env, noise=NOISE)
+    hooked.reset(seed=3)
+    expert.reset(3)
+    for _ in range(4):  # a few snapshots to look back through
+        hooked.step(expert.act())
+    seen = []
+
+    def keeping(frame):  # the gate on the second view: it keeps the policy's grasp
+        seen.append(frame)
+        return "kept"
+
+    def ask(perception, gate):
+        eyes = HookEyes(REALISTIC, perception)
+        eyes.reset(env, 3, 0)
+        rec = SimpleNamespace(pre_frame_steps=1, perception={}, reason="policy grasp too-shallow")
+        return eyes.second_view_keeps(env, hooked.snapshots, hooked.twin, 0, False, rec, gate), rec
+
+    decided, rec = ask(PerceptionConfig(), keeping)  # the default: recorded, the correction goes ahead
+    assert not decided and rec.perception["second_view"] == "keeps" and rec.reason == "policy grasp too-shallow"
+    assert isinstance(seen[-1], CameraFrame) and seen[-1].measured is not None  # rendered, seen, repaired
+    decided, rec = ask(PerceptionConfig(second_view="keep"), keeping)
+    assert decided and rec.reason.startswith("perception-uncertain: a second view keeps")
+    decided, rec = ask(PerceptionConfig(second_view="keep"), lambda frame: None)
+    assert not decided and rec.perception["second_view"] == "agrees"
+    hooked.release()
+    with pytest.raises(ValueError, match="second_view"):
+        PerceptionConfig(second_view="vote")
+
+
 def test_a_repaired_views_rim_test_still_finds_a_mug_and_refuses_a_square_ring():
     from dataclasses import replace
 
