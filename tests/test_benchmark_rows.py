@@ -32,3 +32,19 @@ def test_sensing_table_marks_each_task_against_the_bar_and_counts_them():
         assert r[13].strip() == ("met" if lost <= 1 and (gain_e <= 0 or gain_r >= 0.75 * gain_e) else "not met")
     total = next(line for line in out.splitlines() if line.startswith("| all"))
     assert f"{sum(r[13].strip() == 'met' for r in rows)} of 14" in total
+
+
+def test_rows_changed_pairs_two_rounds_and_finds_the_rows_a_reason_marks():
+    old, new = "docs/results/realistic_sensing_round6", "docs/results/realistic_sensing_round7"
+    out = subprocess.run([sys.executable, "benchmarks/rows_changed.py", "with-realistic",
+                          "--old", *(f"{old}/{d}" for d in ("v1", "v2", "stock")),
+                          "--new", *(f"{new}/{d}" for d in ("v1", "v2", "stock")),
+                          "--mentioning", "second view keeps"], cwd=ROOT, capture_output=True, text=True,
+                         check=True).stdout
+    first = out.splitlines()[0].split()
+    paired, differ = int(first[0]), int(first[3])
+    assert paired == 420 and 0 < differ < paired
+    assert out.rstrip().endswith("True")  # the rows that differ are the ones a second view had kept
+    same = subprocess.run([sys.executable, "benchmarks/rows_changed.py", "with-realistic", "--old", f"{new}/v1",
+                           "--new", f"{new}/v1"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    assert same.startswith("150 episodes paired, 0 differ")
