@@ -13,21 +13,16 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
-from ms_graspcorrect.jsonl import read_results
+from sensing_table import _rows as read_rows  # a file or a folder each; the first listed wins
 
 #: Fields that differ between two runs of the same behaviour.
 UNSTABLE = ("seconds", "run")
 
 
 def rows(paths: list[str], condition: str) -> dict[tuple[str, int], dict]:
-    out = {}
-    for p in map(Path, paths):
-        for r in read_results(p / "episodes.jsonl" if p.is_dir() else p):
-            if r["condition"] == condition:
-                out[(r["task"], r["seed"])] = {k: v for k, v in r.items() if k not in UNSTABLE}
-    return out
+    return {(r["task"], r["seed"]): {k: v for k, v in r.items() if k not in UNSTABLE}
+            for r in read_rows(paths) if r["condition"] == condition}
 
 
 def main() -> None:
