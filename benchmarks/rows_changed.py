@@ -3,8 +3,9 @@ task and seed, compared field by field (timings and the run's id left out).
 
     python benchmarks/rows_changed.py with-realistic --old OLD_ROWS ... --new NEW_ROWS ...
 
-Each ROWS is an episodes.jsonl file or a folder holding one. Prints how many episodes pair, how
-many differ, their transitions (old -> new) and, with ``--mentioning TEXT``, how many of the old
+Each ROWS is an episodes.jsonl file or a folder holding one. ``--fields`` compares those fields
+only (e.g. ``success outcome reason step shift_mm turn_deg``, where a round added fields to the
+records). Prints how many episodes pair, how many differ, their transitions (old -> new) and, with ``--mentioning TEXT``, how many of the old
 rows mention TEXT (e.g. a reason the change removes) and whether those are the ones that differ.
 docs/results.md (seventh round) quotes it. Reads rows only: a second.
 """
@@ -20,8 +21,9 @@ from sensing_table import _rows as read_rows  # a file or a folder each; the fir
 UNSTABLE = ("seconds", "run")
 
 
-def rows(paths: list[str], condition: str) -> dict[tuple[str, int], dict]:
-    return {(r["task"], r["seed"]): {k: v for k, v in r.items() if k not in UNSTABLE}
+def rows(paths: list[str], condition: str, fields: list[str] | None = None) -> dict[tuple[str, int], dict]:
+    keep = lambda k: k not in UNSTABLE if fields is None else (k in fields or k == "success")  # noqa: E731
+    return {(r["task"], r["seed"]): {k: v for k, v in r.items() if keep(k)}
             for r in read_rows(paths) if r["condition"] == condition}
 
 
@@ -31,8 +33,9 @@ def main() -> None:
     ap.add_argument("--old", nargs="+", required=True)
     ap.add_argument("--new", nargs="+", required=True)
     ap.add_argument("--mentioning", default=None)
+    ap.add_argument("--fields", nargs="+", default=None, help="compare these fields only")
     args = ap.parse_args()
-    old, new = rows(args.old, args.condition), rows(args.new, args.condition)
+    old, new = rows(args.old, args.condition, args.fields), rows(args.new, args.condition, args.fields)
     keys = sorted(set(old) & set(new))
     changed = [k for k in keys if old[k] != new[k]]
     fs = [k for k in changed if not old[k]["success"] and new[k]["success"]]

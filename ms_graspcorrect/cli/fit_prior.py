@@ -86,7 +86,7 @@ def run(argv: list[str] | None = None) -> dict:
     _check(args)
     from ms_graspcorrect.baselines.policy_recordings import record_demonstrations
     from ms_graspcorrect.correction.trajectory_grasps import trajectory_grasps
-    from ms_graspcorrect.correction.grasp_prior import fit_prior, fit_with_outcomes
+    from ms_graspcorrect.correction.grasp_prior import demonstration, fit_prior, fit_with_outcomes
     from ms_graspcorrect.envs import make_env
 
     priors = {}
@@ -114,7 +114,7 @@ def run(argv: list[str] | None = None) -> dict:
         if args.outcomes:
             prior = fit_with_outcomes(grasps, task, source)
         else:
-            prior = fit_prior([(m, tcp, info.get("frame"), info.get("closed_tcp")) for m, tcp, info in grasps], task, source)
+            prior = fit_prior([demonstration(g) for g in grasps], task, source)
         prior.save(args.out / f"{task}.json")
         priors[task] = prior
         yaw = "any" if prior.yaw is None else f"{prior.yaw[0]:.1f} ± {prior.yaw[1]:.1f} (mod {prior.yaw_period:.0f})"

@@ -90,11 +90,12 @@ def _cost(policy: np.ndarray, poses: np.ndarray, c: ChoiceConfig) -> np.ndarray:
 
 
 def _verdict(model, frame, prior, poses, half_span, sc, margin: float = 1.0, prior_margin: float = 1.0,
-             slack: float | None = None):
+             slack: float | None = None, base_yaw: float = 0.0):
     """Stability, prior and task-fitness verdicts. ``margin < 1`` tightens the friction cone and
     the patch, ``prior_margin < 1`` the prior's tolerances (for a correction's target: well inside,
     not on the edge). With the prior's success model, a grasp must also be predicted to succeed
-    within ``slack`` of the best its view allows. Returns (assessment, prior_ok, ok, p, best)."""
+    within ``slack`` of the best its view allows. ``base_yaw``: the robot base's world yaw (rad),
+    for the side of the object a grasp is on. Returns (assessment, prior_ok, ok, p, best)."""
     if margin != 1.0:
         sc = replace(sc, friction=sc.friction * margin, min_patch=1 - (1 - sc.min_patch) * margin,
                      round_face_deg=sc.round_face_deg * margin)
@@ -103,7 +104,7 @@ def _verdict(model, frame, prior, poses, half_span, sc, margin: float = 1.0, pri
     prior_ok = np.ones(len(poses), bool)
     p = best = np.full(len(poses), np.nan)
     if prior is not None:
-        feats = grasp_features(frame, model, poses)
+        feats = grasp_features(frame, model, poses, base_yaw)
         success = prior.success_model
         # A correction's target (prior_margin < 1) lies near where the success model peaks, else
         # near where the demonstrations' grasps closed, else near the medians.
@@ -120,7 +121,7 @@ def _verdict(model, frame, prior, poses, half_span, sc, margin: float = 1.0, pri
 def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, prior: GraspPrior | None = None,
                  proposals=None, prefer_proposal: bool = False,
                  stability: StabilityConfig | None = None, config: ChoiceConfig | None = None,
-                 frame: ObjectFrame | None = None) -> GraspChoice:
+                 frame: ObjectFrame | None = None, base_yaw: float = 0.0) -> GraspChoice:
     """Keep the policy's grasp or pick the nearest stable one (see the module docstring).
 
     ``proposals``: a list of (source, (4, 4) pose[, intent]), or a callable
@@ -131,16 +132,19 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
     without (the offline detector's) must land well inside the prior, like the minimal grasp.
 
     ``frame``: the object's frame, when it comes from another view than ``model``'s (an earlier
-    frame that saw the whole object, :mod:`.wide_view`); by default it is fitted on ``model``."""
+    frame that saw the whole object, :mod:`.wide_view`); by default it is fitted on ``model``.
+    ``base_yaw``: the robot base's world yaw (rad): a correction's target keeps to the side of the
+    object the task's grasps close on, where the prior knows one (:mod:`.grasp_prior`, ``side``)."""
     c, sc = config or ChoiceConfig(), stability or StabilityConfig()
     frame = frame if frame is not None else ObjectFrame.from_model(model)
     policy_tcp = np.asarray(policy_tcp, dtype=np.float64)
-    a, prior_ok, ok, p, best = _verdict(model, frame, prior, policy_tcp[None], half_span, sc, slack=c.fitness_margin)
-    feats = {k: round(float(v[0]), 4) for k, v in grasp_features(frame, model, policy_tcp[None]).items()}
+    a, prior_ok, ok, p, best = _verdict(model, frame, prior, policy_tcp[None], half_span, sc, slack=c.fitness_margin,
+                                        base_yaw=base_yaw)
+    feats = {k: round(float(v[0]), 4) for k, v in grasp_features(frame, model, policy_tcp[None], base_yaw).items()}
     policy = dict(a.summary(0), prior_ok=bool(prior_ok[0]), features=feats,
                   object=dict(extents_mm=(frame.extents * 1000).round(1).tolist(), period_deg=frame.period_deg,
                               polarity=frame.polarity, complete=model.complete, rim_fit=frame.circle,
-                              whole_frame=frame.whole, ends=list(frame.ends)))
+                              whole_frame=frame.whole, ends=list(frame.ends), axes_known=frame.axes_known))
     if np.isfinite(p[0]):
         policy.update(predicted_success=round(float(p[0]), 3), predicted_best=round(float(best[0]), 3))
     if ok[0]:
@@ -164,10 +168,10 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
     coarse = np.arange(-c.reach, c.reach + 1e-9, c.coarse_step)
     turned = rotate_about_approach(base, yaws)
     cands = _shifted(turned, coarse)
-    aimed = None if prior is None else _at_prior(turned, frame, model, prior)
+    aimed = None if prior is None else _at_prior(turned, frame, model, prior, base_yaw)
     if aimed is not None:  # also where the prior says, however far, on the fine grid around it
         cands = np.concatenate([cands, _shifted(aimed, np.arange(-2, 3) * c.fine_step)])
-    av, _, okv, *_ = _verdict(model, frame, prior, cands, half_span, sc, c.margin, aim_margin, slack)
+    av, _, okv, *_ = _verdict(model, frame, prior, cands, half_span, sc, c.margin, aim_margin, slack, base_yaw)
     cost = _cost(policy_tcp, cands, c)
     best = None
     if okv.any():
@@ -175,7 +179,7 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
         order = np.argsort(np.where(okv, cost, np.inf))[:3]
         fine = np.arange(-c.coarse_step, c.coarse_step + 1e-9, c.fine_step)
         refined = np.concatenate([_shifted(cands[i][None], fine) for i in order if okv[i]])
-        ar, _, okr, *_ = _verdict(model, frame, prior, refined, half_span, sc, c.margin, aim_margin, slack)
+        ar, _, okr, *_ = _verdict(model, frame, prior, refined, half_span, sc, c.margin, aim_margin, slack, base_yaw)
         costr = np.where(okr, _cost(policy_tcp, refined, c), np.inf)
         k = int(np.argmin(costr))
         if np.isfinite(costr[k]):
@@ -189,7 +193,7 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
         # With nothing found nearby, a proposal need only be stable and accepted (no margin).
         strict = best is not None and not (prefer_proposal and intent and intent[0])
         margins = (c.margin, aim_margin, slack) if strict else (1.0, 1.0, None if success is None else c.fitness_margin)
-        ap, _, okp, *_ = _verdict(model, frame, prior, pose[None], half_span, sc, *margins)
+        ap, _, okp, *_ = _verdict(model, frame, prior, pose[None], half_span, sc, *margins, base_yaw=base_yaw)
         n_cands += 1
         if not okp[0]:
             continue
@@ -207,7 +211,8 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
 
 def route_override(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, prior: GraspPrior | None,
                    pose: np.ndarray, min_shift: float, source: str = "gcbc",
-                   stability: StabilityConfig | None = None, config: ChoiceConfig | None = None) -> GraspChoice | None:
+                   stability: StabilityConfig | None = None, config: ChoiceConfig | None = None,
+                   base_yaw: float = 0.0) -> GraspChoice | None:
     """A grasp the gate kept, re-grasped at a learned route's pose: the :class:`GraspChoice` of
     ``pose`` when it lies at least ``min_shift`` (m) from the policy's grasp and passes the
     stability check and the prior with the correction's margins; else ``None`` (keep).
@@ -220,7 +225,7 @@ def route_override(model: ObjectModel, policy_tcp: np.ndarray, half_span: float,
     if shift < min_shift:
         return None
     frame = ObjectFrame.from_model(model)
-    a, _, ok, *_ = _verdict(model, frame, prior, pose[None], half_span, sc, c.margin, c.prior_margin)
+    a, _, ok, *_ = _verdict(model, frame, prior, pose[None], half_span, sc, c.margin, c.prior_margin, base_yaw=base_yaw)
     if not ok[0]:
         return None
     cost_ = float(_cost(np.asarray(policy_tcp, dtype=np.float64), pose[None], c)[0])
@@ -270,11 +275,13 @@ def _places_grasps(model: ObjectModel, frame: ObjectFrame, prior: GraspPrior) ->
     return bool(ends and ((frame.ends[0] and "dark" in prior.ends) or (frame.ends[1] and "bright" in prior.ends)))
 
 
-def _at_prior(poses: np.ndarray, frame: ObjectFrame, model: ObjectModel, prior: GraspPrior) -> np.ndarray | None:
+def _at_prior(poses: np.ndarray, frame: ObjectFrame, model: ObjectModel, prior: GraspPrior,
+              base_yaw: float = 0.0) -> np.ndarray | None:
     """Each pose moved (in the hand's plane) to where the task's grasps lie
     (:meth:`.grasp_prior.GraspPrior.target_aim`: the success model's peak, else where the
     demonstrations' grasps closed, else the prior's median offsets from the object's centre); on a view that sees one end of a long object only, that far from the end
-    along its axis. ``None`` where the view measures neither."""
+    along its axis, on the side of the object the task's grasps close on where the prior knows
+    one, else on the side each pose is on. ``None`` where the view measures neither."""
     peak = prior.target_aim()
     y = poses[:, :2, 1] / np.maximum(np.linalg.norm(poses[:, :2, 1], axis=1, keepdims=True), 1e-9)
     x = np.stack([-y[:, 1], y[:, 0]], -1)
@@ -283,13 +290,20 @@ def _at_prior(poses: np.ndarray, frame: ObjectFrame, model: ObjectModel, prior: 
         across, along = peak.get("across", prior.across[0]), peak.get("along", prior.along[0])
         # Unsigned offsets keep the side of the centre each pose is on: a policy that plans the
         # rest of its task from the grasp it believes expects the object on the side it grasped
-        # (a ring's re-grasp on the far wall put its centre 42 mm from where the policy held it).
+        # (a ring's re-grasp on the far wall put its centre 42 mm from where the policy held it);
+        # where the prior knows the side the task's grasps close on, on that side (a policy's
+        # grasp near a ring's middle is on neither wall's side).
         rel = poses[:, :2, 3] - frame.center
         side_of = lambda v: np.where(v < 0, -1.0, 1.0)  # noqa: E731
         sign = np.sign(x @ frame.major + 1e-12) if (prior.signed and frame.polarity) else side_of((rel * x).sum(1))
         d = x * (across * frame.half_extent(x, model) * sign)[:, None]
-        d += y * (along * frame.half_extent(y, model) * side_of((rel * y).sum(1)))[:, None]
-        out[:, :2, 3] = frame.center + d
+        half = (along * frame.half_extent(y, model))[:, None] * y
+        flip = side_of((rel * y).sum(1))
+        if "side" in peak:  # the side the task's grasps close on, not the pose's
+            bearing = lambda v: np.degrees(np.arctan2(v[:, 1], v[:, 0]) - base_yaw)  # noqa: E731
+            off = lambda v: np.abs(np.mod(bearing(v) - peak["side"] + 180.0, 360.0) - 180.0)  # noqa: E731
+            flip = np.where(off(d + half) <= off(d - half), 1.0, -1.0)
+        out[:, :2, 3] = frame.center + d + half * flip[:, None]
         return out
     for end, side in (("bright", 1), ("dark", 0)):
         want = peak.get(f"from_{end}", prior.ends.get(end, (np.nan,))[0])
@@ -307,8 +321,8 @@ def _at_prior(poses: np.ndarray, frame: ObjectFrame, model: ObjectModel, prior: 
 def _aligning_turns(frame: ObjectFrame, model: ObjectModel, tcp: np.ndarray, prior: GraspPrior | None,
                     reach: float) -> np.ndarray:
     """Turns about the approach that put the closing axis at the prior's yaw, or square with the
-    object's axes (within ``reach``)."""
-    if frame.period_deg is None:
+    object's axes (within ``reach``); none where the frame's axes are not the object's."""
+    if frame.period_deg is None or not frame.axes_known:
         return np.zeros(0)
     yaw = float(grasp_features(frame, model, tcp[None])["yaw"][0])
     period = min(frame.period_deg, prior.yaw_period if prior is not None else 180.0, 180.0)

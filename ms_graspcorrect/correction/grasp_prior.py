@@ -16,7 +16,12 @@ A grasp is described by these features in that frame:
   closing jaws centre the object along it, so the prior on it is loose);
 - ``from_dark``, ``from_bright``: the distance (m) along the long axis from its dark (-major) and
   bright (+major) end, where the views see that end (NaN elsewhere). On a view that sees one end
-  of a long object only, its centre is unknown and these are all the prior checks besides the yaw.
+  of a long object only, its centre is unknown and these are all the prior checks besides the yaw;
+- ``side``: the bearing of the TCP from the object's centre in the robot base's frame. Only a
+  correction's target reads it, and only where the demonstrations closed off the object's middle
+  on one side of it (a square ring by the wall facing the robot): a policy that plans the rest of
+  its task from the grasp it believes expects the object there, and a symmetric object's opposite
+  wall, as stable and as near, holds it mirrored in the hand.
 
 :func:`fit_prior` fits each feature's median and a tolerance from demonstration grasps, in one of
 two ways:
@@ -50,6 +55,7 @@ from pathlib import Path
 import numpy as np
 
 from .object_frame import ObjectFrame
+from .prior_statistics import circular_median, folded_centre
 from .stability import ObjectModel
 from .success_model import SuccessModel, fit_success_model, inputs
 
@@ -73,12 +79,17 @@ WINDOW_FLOOR = dict(yaw=3.0, across=0.03, along=0.03)
 #: Grasps this far along the closing line from the object's middle (over its half extent) are
 #: not centred by the closing jaws: their target keeps to the window (:meth:`GraspPrior.target_window`).
 OFF_CENTRE = 0.25
+#: The side's window (:attr:`GraspPrior.closes`): the demonstrations' widest bearing from their
+#: median, plus this (deg); fitted only where it comes out under 90 (the opposite side excluded).
+SIDE_MARGIN_DEG = 20.0
 #: The ends' tolerance (m from the end seen) is fitted from this many samples at least.
 MIN_END_SAMPLES = 5
 
 
-def grasp_features(frame: ObjectFrame, model: ObjectModel, poses: np.ndarray) -> dict[str, np.ndarray]:
-    """(K,) yaw (deg), across and along for TCP ``poses`` (K, 4, 4) on the object."""
+def grasp_features(frame: ObjectFrame, model: ObjectModel, poses: np.ndarray, base_yaw: float = 0.0) -> dict[str, np.ndarray]:
+    """(K,) yaw (deg), across and along for TCP ``poses`` (K, 4, 4) on the object, the distances
+    from its ends, and ``side``: the bearing (deg, in [-180, 180)) of the TCP from the object's
+    centre in the robot base's frame (``base_yaw``: the base's world yaw, rad)."""
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
     y = poses[:, :2, 1]
     y = y / np.maximum(np.linalg.norm(y, axis=1, keepdims=True), 1e-9)
@@ -94,7 +105,8 @@ def grasp_features(frame: ObjectFrame, model: ObjectModel, poses: np.ndarray) ->
     period = frame.period_deg or 180.0
     yaw = np.mod(ang, min(period, 180.0))
     from_dark, from_bright = frame.from_ends(poses[:, :2, 3])
-    return dict(yaw=yaw, across=across, along=along, from_dark=from_dark, from_bright=from_bright)
+    side = np.mod(np.degrees(np.arctan2(d[:, 1], d[:, 0]) - base_yaw) + 180.0, 360.0) - 180.0
+    return dict(yaw=yaw, across=across, along=along, from_dark=from_dark, from_bright=from_bright, side=side)
 
 
 @dataclass
@@ -143,7 +155,7 @@ class GraspPrior:
         window = self.closes.get("window", {})
         if self.success or "along" not in window or self.closes.get("along", 0.0) < OFF_CENTRE:
             return {}
-        return dict(along=window["along"])
+        return {k: window[k] for k in ("along", "side") if k in window}
 
     def accepts(self, features: dict[str, np.ndarray], frame: ObjectFrame, complete: bool = True,
                 scale: float = 1.0, aim: dict | None = None, window: dict | None = None) -> np.ndarray:
@@ -165,11 +177,13 @@ class GraspPrior:
             mean = mean if (frame.polarity or not self.signed) else abs(mean)
             ok &= np.abs(across - mean) <= within("across", self.across[1])
             ok &= np.abs(features["along"] - aim.get("along", self.along[0])) <= within("along", self.along[1])
+            if "side" in window and "side" in aim:  # the side of the object the task's grasps close on
+                ok &= np.abs(np.mod(features["side"] - aim["side"] + 180.0, 360.0) - 180.0) <= window["side"]
         else:  # one end of the long axis seen: the distance from it
             for end, (med, tol) in self.ends.items():
                 v = np.asarray(features.get(f"from_{end}", np.nan), dtype=np.float64)
                 ok &= ~(np.isfinite(v) & (np.abs(v - aim.get(f"from_{end}", med)) > scale * tol))
-        if self.yaw is not None and frame.period_deg is not None:
+        if self.yaw is not None and frame.period_deg is not None and frame.axes_known:
             period = min(frame.period_deg, self.yaw_period, 180.0)
             diff = np.abs(np.mod(features["yaw"] - aim.get("yaw", self.yaw[0]) + period / 2, period) - period / 2)
             ok &= diff <= within("yaw", self.yaw[1])
@@ -230,46 +244,10 @@ def resolve_prior(spec, task: str | None) -> GraspPrior | None:
     return GraspPrior.load(path)
 
 
-def circular_median(ang: np.ndarray, period: float) -> float:
-    """The median of angles ``ang`` (deg) modulo ``period``, in [-period/2, period/2): unwrapped
-    around their circular mean."""
-    mean = math.degrees(math.atan2(np.sin(np.radians(ang) * 360 / period).mean(),
-                                   np.cos(np.radians(ang) * 360 / period).mean())) * period / 360
-    dev = np.mod(ang - mean + period / 2, period) - period / 2
-    return float(np.mod(mean + np.median(dev) + period / 2, period) - period / 2)
-
-
-def folded_centre(v: np.ndarray, zero_below: float = 1.5) -> float:
-    """Where absolute values ``v`` >= 0 come from: the location mu of a folded normal |N(mu, s)|
-    by its moments (Leone, Nelson & Nottingham 1961), 0 where mu / s comes out under
-    ``zero_below`` (the moments cannot tell such a fold from one at 0: on 30 samples drawn at 0
-    they said up to 1.5 s). Their median is not it: grasps at an object's middle with 2 mm of
-    scatter have a median |offset| of 1.3 mm, and a target aimed there lands 1.3 mm to one side.
-    (E|X|)^2 / E[X^2] is 2/pi at mu = 0 and rises to 1; it is inverted by bisection."""
-    v = np.abs(np.asarray(v, dtype=np.float64))
-    m1, m2 = float(v.mean()), float((v ** 2).mean())
-    if m2 <= 0:
-        return 0.0
-    ratio = m1 * m1 / m2
-    from math import erf, exp, pi, sqrt
-
-    def r(theta: float) -> float:  # (E|X|)^2 / E[X^2] for mu / s = theta
-        e = sqrt(2 / pi) * exp(-theta * theta / 2) + theta * erf(theta / sqrt(2))
-        return e * e / (1 + theta * theta)
-
-    if ratio <= r(zero_below):
-        return 0.0
-    lo, hi = 0.0, 50.0
-    for _ in range(60):
-        mid = (lo + hi) / 2
-        lo, hi = (mid, hi) if r(mid) < ratio else (lo, mid)
-    theta = (lo + hi) / 2
-    return float(theta * sqrt(m2 / (1 + theta * theta)))
-
-
 def fit_prior(samples: list[tuple[ObjectModel, np.ndarray]], task: str, source: str = "",
               outcomes: list[bool] | None = None, absolute_at_centre: bool = False) -> GraspPrior:
-    """Fit a prior from demonstration grasps: (object model from the pre-grasp view, TCP (4, 4)).
+    """Fit a prior from demonstration grasps: (object model from the pre-grasp view, TCP (4, 4)[,
+    the object's frame, the TCP where the jaws closed, the robot base's yaw (rad)]).
 
     With ``outcomes`` (one bool per sample) that include failures, the tolerances come from the
     outcomes (see the module docstring); otherwise from the successful samples' spread, at least
@@ -290,9 +268,11 @@ def fit_prior(samples: list[tuple[ObjectModel, np.ndarray]], task: str, source: 
         frame = given[0] if given and given[0] is not None else ObjectFrame.from_model(model)
         frames.append(frame)
         complete.append(model.complete or frame.measurable)
-        feats.append({k: float(v[0]) for k, v in grasp_features(frame, model, tcp[None]).items()})
+        base_yaw = float(given[2]) if len(given) > 2 and given[2] is not None else 0.0
+        feats.append({k: float(v[0]) for k, v in grasp_features(frame, model, tcp[None], base_yaw).items()})
         shut = given[1] if len(given) > 1 else None
-        closed.append(None if shut is None else {k: float(v[0]) for k, v in grasp_features(frame, model, np.asarray(shut)[None]).items()})
+        closed.append(None if shut is None else
+                      {k: float(v[0]) for k, v in grasp_features(frame, model, np.asarray(shut)[None], base_yaw).items()})
     # The offsets only from views that saw the whole object (a cut-off view's centre is not the
     # object's); signed when most of those saw which end is which (then only from those).
     whole = [i for i, ok in enumerate(complete) if ok] or list(range(len(samples)))
@@ -310,11 +290,12 @@ def fit_prior(samples: list[tuple[ObjectModel, np.ndarray]], task: str, source: 
         return max(3 * 1.4826 * float(np.median(dev)), FLOORS[name])
 
     periods = [f.period_deg for f in frames if f.period_deg is not None]
+    # The yaw from frames whose axes are the object's (not a triangle's rectangle's).
+    ang = np.array([f["yaw"] for f, fr in zip(feats, frames) if fr.period_deg is not None and fr.axes_known])
     yaw = None
     period = float(min(periods)) if periods else 180.0
-    if len(periods) >= max(1, len(frames) // 2):
+    if len(periods) >= max(1, len(frames) // 2) and len(ang):
         period = min(period, 180.0)
-        ang = np.array([f["yaw"] for f, fr in zip(feats, frames) if fr.period_deg is not None])
         # Circular median on the period: unwrap around the circular mean.
         med = circular_median(ang, period)
         tol = tolerance(np.mod(ang - med + period / 2, period) - period / 2, "yaw")
@@ -344,10 +325,16 @@ def fit_prior(samples: list[tuple[ObjectModel, np.ndarray]], task: str, source: 
             v = v if signed else np.abs(v)
             closes["across"] = round(float(np.median(v)) if signed else folded_centre(v), 4)
             window["across"] = spread(v - closes["across"], "across")
-        if yaw is not None:
-            v = np.array([closed[i]["yaw"] for i in shut])
+        v = np.array([closed[i]["yaw"] for i in shut if frames[i].axes_known])
+        if yaw is not None and len(v):
             closes["yaw"] = round(circular_median(v, period), 2)
             window["yaw"] = spread(np.mod(v - closes["yaw"] + period / 2, period) - period / 2, "yaw")
+        if closes["along"] >= OFF_CENTRE:  # off the middle: on which side of the object
+            v = np.array([closed[i]["side"] for i in shut])
+            med = circular_median(v, 360.0)
+            reach = float(np.abs(np.mod(v - med + 180.0, 360.0) - 180.0).max()) + SIDE_MARGIN_DEG
+            if reach < 90.0:
+                closes["side"], window["side"] = round(med, 2), round(reach, 2)
         closes["window"] = window
     kinds = dict(Counter(str(f.period_deg) for f in frames))
     notes = dict(symmetry_counts=kinds, complete_views=len(whole) if any(complete) else 0, polar_views=len(polar))
@@ -359,6 +346,12 @@ def fit_prior(samples: list[tuple[ObjectModel, np.ndarray]], task: str, source: 
     return GraspPrior(task=task, yaw=yaw, yaw_period=period, across=stat(across, "across", not signed),
                       along=stat(along, "along", True), signed=signed, samples=len(samples), source=source,
                       tolerance_from="outcomes" if by_outcome else "spread", notes=notes, ends=ends, closes=closes)
+
+
+def demonstration(grasp: tuple) -> tuple:
+    """:func:`fit_prior`'s sample from one of :func:`.demonstrations.trajectory_grasps`' grasps."""
+    model, tcp, info = grasp
+    return model, tcp, info.get("frame"), info.get("closed_tcp"), info.get("base_yaw")
 
 
 def fit_with_outcomes(grasps: list, task: str, source: str = ""):
@@ -376,7 +369,7 @@ def fit_with_outcomes(grasps: list, task: str, source: str = ""):
     if any(o is None for o in outcomes):
         raise ValueError(f"{task}: the attempts do not record each episode's success")
     outcomes = [bool(o) for o in outcomes]
-    prior = fit_prior([(m, tcp, info.get("frame"), info.get("closed_tcp")) for (m, tcp, info), ok in zip(grasps, outcomes) if ok],
+    prior = fit_prior([demonstration(g) for g, ok in zip(grasps, outcomes) if ok],
                       task, source,
                       absolute_at_centre=True)
     feats, ys, unstable = [], [], 0

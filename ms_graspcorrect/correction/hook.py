@@ -270,7 +270,6 @@ class GraspCorrect(gym.Wrapper):
             rec.reason = f"perception-uncertain: confidence {rec.perception['confidence']:.2f} < {c.perception.min_confidence}"
             return None  # too little of the target seen to judge the policy's grasp: it goes ahead
         tcp = u.agent.tcp.pose.to_transformation_matrix()[b].cpu().numpy().astype(np.float64)
-        base = u.agent.robot.pose
         rec.policy_tcp = tcp.round(5).tolist()
         pre_mask = pre.segmentation[0] == target_id
         view = ObjectView.from_frame(pre, pre_mask)
@@ -281,7 +280,8 @@ class GraspCorrect(gym.Wrapper):
         model = ObjectModel.before_grasp(view, pre.segmentation[0], robot_segmentation_ids(self.env), tcp, c.stability)
         whole = self._whole_view(b, rec, model, target_id, tcp) if c.whole_view else None
         self._stage(rec, "perception", t0)
-        base_m = base.to_transformation_matrix()[b].cpu().numpy().astype(np.float64)
+        base_m = u.agent.robot.pose.to_transformation_matrix()[b].cpu().numpy().astype(np.float64)
+        base_yaw = float(np.arctan2(base_m[1, 0], base_m[0, 0]))  # for the side of the object a grasp is on
         stages = dict(b=b, frame=frame, pre=pre, view=view, tcp=tcp, tcp_pre=tcp_pre, base_m=base_m, target_id=target_id)
         frame_pre = None  # the object's frame on o_t(g)-W, when the choice computed it
         if is_reference(self.route):  # the evaluation's upper bound: the reference grasp, unscored
@@ -305,7 +305,7 @@ class GraspCorrect(gym.Wrapper):
                 return [] if pose is None else [(self.route.name, pose, intent)]
 
             choice = choose_grasp(model, tcp, half_span, self.prior, proposals=proposals, prefer_proposal=prefer,
-                                  frame=whole, stability=c.stability, config=c.choice)
+                                  frame=whole, stability=c.stability, config=c.choice, base_yaw=base_yaw)
             fallback = rec.reason if rec.detection_fallback and rec.reason else ""
             rec.policy_grasp, rec.chosen_grasp = choice.policy, choice.chosen or None
             rec.reason = choice.reason + (f"; {fallback}" if fallback else "")
@@ -315,7 +315,7 @@ class GraspCorrect(gym.Wrapper):
                 pose = self._proposal(rec, stages)  # GCBC knows the task's grasp, the gate only whether it holds
                 over = None if pose is None else route_override(model, tcp, half_span, self.prior, pose,
                                                                 c.gcbc_override_mm / 1000, stability=c.stability,
-                                                                config=c.choice)
+                                                                config=c.choice, base_yaw=base_yaw)
                 if over is not None:
                     choice, rec.chosen_grasp, rec.reason = over, over.chosen, over.reason
             if choice.keep:

@@ -20,6 +20,15 @@ import numpy as np
 
 from .stability import ObjectModel
 
+#: An outline whose second moments are this close to equal (the larger over the smaller) has no
+#: long axis of its own: only a 90 deg symmetry (a square's, a cross's, a square ring's) gives it
+#: axes.
+ISOTROPIC = 1.2
+#: ... which it has when it overlaps itself turned 90 deg by at least this (intersection over
+#: union, of their convex hulls): about 1 for a square, a cross, a square ring, 0.58 for a
+#: triangle, 0.82 for a five-pointed star's hull (a pentagon; tests/correction/test_object_frame_axes.py).
+AXES_OVERLAP = 0.8
+
 @dataclass
 class ObjectFrame:
     """The object's frame in the horizontal plane, from its visible points."""
@@ -45,6 +54,12 @@ class ObjectFrame:
     ends: tuple[bool, bool] = (False, False)
     #: (2,) where those ends lie along ``major``, from ``center`` (m).
     span: tuple[float, float] = (0.0, 0.0)
+    #: Whether the axes are the object's: False for a whole outline whose points spread alike
+    #: every way and that is not itself turned 90 deg (a triangle's: :func:`rotation_overlap`
+    #: under :data:`AXES_OVERLAP`), whose rectangle's sides are one of several alike; a grasp's yaw
+    #: against them says nothing of the object. Not measured on a repaired view (imperfect
+    #: sensing): its outline's symmetry is the noise's as much as the object's.
+    axes_known: bool = True
 
     def from_ends(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(K,) distance (m) along the long axis from the dark end and from the bright end to
@@ -124,7 +139,8 @@ class ObjectFrame:
             span = (float(t.min()), float(t.max()))
             ends = own_ends(model, t, reach=max(0.004, extents[1] / 2))
         return cls(center, major, extents, period, polarity, circle, points=xy.astype(np.float64), whole=model.complete,
-                   ends=ends, span=span)
+                   ends=ends, span=span,
+                   axes_known=period is None or not model.complete or model.robust or _has_axes(xy))
 
     def half_extent(self, direction: np.ndarray, model: ObjectModel | None = None) -> np.ndarray:
         """(K,) half the extent, along each unit xy ``direction`` (K, 2), of the points the frame
@@ -221,6 +237,33 @@ def _handle_direction(model: ObjectModel, center: np.ndarray, radius: float, bey
         return None
     mean = out.mean(0)
     return mean / np.linalg.norm(mean)
+
+
+def _has_axes(xy: np.ndarray) -> bool:
+    """Whether a whole outline's points ``xy`` have axes of their own (:attr:`ObjectFrame.axes_known`)."""
+    if len(xy) < 10:
+        return True
+    ev = np.linalg.eigvalsh(np.cov((xy - xy.mean(0)).T))
+    return bool(ev[1] > ISOTROPIC * max(ev[0], 1e-12) or rotation_overlap(xy, 90.0) >= AXES_OVERLAP)
+
+
+def rotation_overlap(xy: np.ndarray, deg: float, cell: float = 0.0005) -> float:
+    """Intersection over union of the convex hull of the points ``xy`` (N, 2) with itself turned
+    ``deg`` about its centroid, drawn on a ``cell`` grid: 1 for an outline of that symmetry. The
+    hull, not the points: a finger over the object or a hole in it does not count."""
+    import cv2
+
+    hull = cv2.convexHull(xy.astype(np.float32)).reshape(-1, 2).astype(np.float64)
+    m = cv2.moments(hull.astype(np.float32))
+    if len(hull) < 3 or m["m00"] <= 0:
+        return 1.0
+    c, a = np.array([m["m10"], m["m01"]]) / m["m00"], math.radians(deg)
+    turned = (hull - c) @ np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]]).T + c
+    reach = float(np.abs(np.r_[hull, turned] - c).max()) + 2 * cell
+    n = int(math.ceil(2 * reach / cell)) + 1
+    one, two = (cv2.fillPoly(np.zeros((n, n), np.uint8), [np.round((p - c + reach) / cell).astype(np.int32)], 1)
+                for p in (hull, turned))
+    return float((one & two).sum() / max(int((one | two).sum()), 1))
 
 
 def outline_solidity(xy: np.ndarray, cell: float = 0.001, close_px: int = 3) -> float:

@@ -49,7 +49,8 @@ def trajectory_grasps(h5_path: str | Path, env, window: int = PRE_GRASP_WINDOW,
     ``success`` as the file records it (else ``None``), ``half_span`` (the jaws' half opening at
     the grasp) and ``frame``: the object's frame as the hook fits it, from earlier frames too where
     the pre-grasp view cuts the object off (:func:`.wide_view.look_back`), and ``closed_tcp``: where
-    the grasp closed, on the object as that view saw it (:func:`_closed_grasp`), or ``None``."""
+    the grasp closed, on the object as that view saw it (:func:`_closed_grasp`), or ``None``, and
+    ``base_yaw``: the robot base's world yaw (rad)."""
     import h5py
     from mani_skill.trajectory.utils import dict_to_list_of_dicts
 
@@ -95,7 +96,8 @@ def trajectory_grasps(h5_path: str | Path, env, window: int = PRE_GRASP_WINDOW,
                     frame, _ = look_back(render, seg, robot, tcp, model)
                     closed = _closed_grasp(u, states, int(t), int(t) - w, seg)
                     out.append((model, tcp, dict(episode_id=ep["episode_id"], step=int(t), success=ep.get("success"),
-                                                 half_span=half_span, frame=frame, closed_tcp=closed)))
+                                                 half_span=half_span, frame=frame, closed_tcp=closed,
+                                                 base_yaw=_yaw(u.agent.robot.pose))))
                 break
     return out
 
@@ -123,6 +125,12 @@ def _closed_grasp(u, states: list, t: int, t_view: int, seg: int, max_steps: int
         last = fingers
     tcp = u.agent.tcp.pose.to_transformation_matrix()[0].cpu().numpy().astype(np.float64)
     return seen @ np.linalg.inv(pose()) @ tcp
+
+
+def _yaw(pose) -> float:
+    """The world yaw (rad) of a batched ManiSkill pose's first entry."""
+    m = pose.to_transformation_matrix()[0].cpu().numpy()
+    return float(np.arctan2(m[1, 0], m[0, 0]))
 
 
 def _read_group(g) -> dict:

@@ -11,11 +11,13 @@ from ms_graspcorrect.detection.geometry import ObjectView
 def box_view(length: float, width: float, height: float, yaw_deg: float = 0.0, center=(0.0, 0.0),
              dark_end: bool = False, size: int = 200, focal: float = 220.0, camera_height: float = 0.35,
              disc: bool = False, cross: bool = False, camera_xy=None, handle: float = 0.0,
-             hole: float = 0.0) -> ObjectView:
+             hole: float = 0.0, corners: int = 0) -> ObjectView:
     """The box's top face (+x half dark when ``dark_end``: a peg's coloured head) from above; with
     ``disc``, a cylinder's (diameter ``length``), with a mug's handle ``handle`` long (8 mm wide)
     toward +x when ``handle > 0``; with ``cross``, a plus of two such bars; with ``hole > 0``, a
-    square ring (a centred square hole of that side through the box). The camera looks down from
+    square ring (a centred square hole of that side through the box); with ``corners`` >= 3, a
+    regular polygon of that many corners on a circle of diameter ``length`` (a triangular prism's
+    top), one corner along the yaw. The camera looks down from
     above ``camera_xy`` (default: the box's centre)."""
     k = np.array([[focal, 0, size / 2], [0, focal, size / 2], [0, 0, 1.0]])
     rot = np.diag([1.0, -1.0, -1.0])  # world -> camera: looking down, image y toward world -y
@@ -36,6 +38,10 @@ def box_view(length: float, width: float, height: float, yaw_deg: float = 0.0, c
         mask |= (s >= 0) & (s <= length / 2 + handle) & (np.abs(t) <= 0.004)
     if cross:
         mask |= (np.abs(t) <= length / 2) & (np.abs(s) <= width / 2)
+    if corners >= 3:  # inside every side: the apothem along each side's normal
+        normals = np.radians(yaw_deg + 180.0 / corners + 360.0 / corners * np.arange(corners))
+        apothem = length / 2 * np.cos(np.pi / corners)
+        mask = np.all([rel @ np.array([np.cos(n), np.sin(n)]) <= apothem for n in normals], axis=0)
     if hole > 0:
         mask &= ~((np.abs(s) < hole / 2) & (np.abs(t) < hole / 2))
     depth = np.where(mask, d_top, camera_height)

@@ -5,7 +5,9 @@ Three faults moved InsertPeg-v2's re-grasps 2-42 mm from the task's grasp (13 of
 episodes failed): the prior aimed where the expert's hand was at its grasp moment, 10-15 mm short
 of where its grasp closed; an unsigned offset's median aimed 1.8 mm to one side of the wall's
 middle; a target on the far wall put the ring's centre on the other side of the hand; and a
-ring's outline with a finger over it was read as a cross, its axes 31 deg from its sides."""
+ring's outline with a finger over it was read as a cross, its axes 31 deg from its sides. A
+fourth, under realistic sensing: a policy's grasp near the ring's middle is on neither wall's side,
+and the target went to the far wall on some noisy frames (the prior's ``side``)."""
 
 from __future__ import annotations
 
@@ -18,13 +20,13 @@ from ms_graspcorrect.tasks.stock import grasp_spec
 from ms_graspcorrect.correction import GraspCorrect
 from ms_graspcorrect.baselines.policy_recordings import record_demonstrations
 from ms_graspcorrect.correction.trajectory_grasps import trajectory_grasps
-from ms_graspcorrect.correction.grasp_prior import fit_prior, folded_centre
+from ms_graspcorrect.correction.grasp_prior import demonstration, fit_prior, folded_centre
 from ms_graspcorrect.correction.object_frame import outline_solidity
 from ms_graspcorrect.correction.stability import ObjectModel
 from ms_graspcorrect.envs import episode_steps, make_env
 from ms_graspcorrect.evaluation.with_without import condition_config
 
-from .synthetic_view import box_view
+from .synthetic_view import box_view, top_down_tcp
 
 TASK = "InsertPeg-v2"
 WALL = (0.0275 + 0.0143) / 2  # the ring's wall middle, from its centre (tasks/insert_peg_v2.py)
@@ -67,9 +69,11 @@ def test_demonstrations_say_where_the_grasp_closed(tmp_path):
         ring = env.unwrapped.ring.pose.to_transformation_matrix()[0].numpy().astype(np.float64)
         at_close, _ = _ring_in(info["closed_tcp"], ring)
         assert abs(abs(at_close[1]) - 1000 * WALL) < 1.5 and abs(at_close[0]) < 1.5
-    prior = fit_prior([(m, tcp, info["frame"], info["closed_tcp"]) for m, tcp, info in grasps], TASK)
+    prior = fit_prior([demonstration(g) for g in grasps], TASK)
     assert prior.closes["along"] * 0.0275 == pytest.approx(WALL, abs=0.0015)
     assert prior.target_window()["along"] <= 0.1
+    # ... on the wall facing the robot (its base at the world's yaw): the side it closed on.
+    assert abs((prior.closes["side"] + 360) % 360 - 180) <= 45 and prior.target_window()["side"] < 90
     env.close()
 
 
@@ -122,3 +126,31 @@ def test_a_prior_with_end_distances_checks_a_target_on_a_one_end_view():
                  from_dark=np.array([0.05, 0.05]), from_bright=np.array([np.nan, np.nan]))
     ok = prior.accepts(feats, frame, complete=False, scale=0.15, aim=prior.target_aim(), window=prior.target_window())
     assert ok.tolist() == [True, False]  # the second is turned 50 deg from the prior's yaw
+
+
+@pytest.mark.parametrize("base_yaw", [0.0, np.pi])
+def test_a_ring_correction_goes_to_the_wall_the_task_grasps(base_yaw):
+    """InsertPeg-v2's expert grasps the wall facing the robot (the prior's ``side``, 176 deg from
+    the base's x axis). A policy's grasp near the ring's middle, a jaw on the far wall, is on
+    neither wall's side: the correction went to the far wall on some noisy frames and held the ring
+    mirrored in the hand (its centre 42 mm from where the policy believed). It goes to the wall
+    facing the robot, wherever the robot's base faces; without the prior's side, to the pose's side."""
+    from dataclasses import replace
+
+    from ms_graspcorrect.correction.grasp_choice import choose_grasp
+    from ms_graspcorrect.correction.grasp_prior import packaged_prior
+
+    ring = ObjectModel.from_view(box_view(0.055, 0.055, 0.02, hole=0.0286))
+    prior = packaged_prior(TASK)
+    assert prior.closes["side"] == pytest.approx(180.0, abs=10.0) and prior.target_window()["side"] < 90.0
+    rot = np.array([[np.cos(base_yaw), -np.sin(base_yaw)], [np.sin(base_yaw), np.cos(base_yaw)]])
+    x, y = rot @ np.array([0.005, 0.0])  # 5 mm from the middle, away from the robot
+    policy = top_down_tcp(x, y, 0.012, np.degrees(base_yaw))
+    choice = choose_grasp(ring, policy, half_span=0.0225, prior=prior, base_yaw=base_yaw)
+    assert not choice.keep, choice.reason
+    on_wall = float((rot.T @ choice.pose[:2, 3])[0])  # along the base's x axis: toward the robot is -
+    assert on_wall == pytest.approx(-WALL, abs=0.003), choice.chosen
+    closes = {k: v for k, v in prior.closes.items() if k != "side"}
+    closes["window"] = {k: v for k, v in prior.closes["window"].items() if k != "side"}
+    blind = choose_grasp(ring, policy, half_span=0.0225, prior=replace(prior, closes=closes), base_yaw=base_yaw)
+    assert float((rot.T @ blind.pose[:2, 3])[0]) == pytest.approx(WALL, abs=0.003), blind.chosen
