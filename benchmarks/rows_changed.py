@@ -33,7 +33,8 @@ def main() -> None:
     ap.add_argument("--old", nargs="+", required=True)
     ap.add_argument("--new", nargs="+", required=True)
     ap.add_argument("--mentioning", default=None)
-    ap.add_argument("--fields", nargs="+", default=None, help="compare these fields only")
+    ap.add_argument("--fields", nargs="+", default=None,
+                    help="compare these fields only (--mentioning then searches these fields only too)")
     args = ap.parse_args()
     old, new = rows(args.old, args.condition, args.fields), rows(args.new, args.condition, args.fields)
     keys = sorted(set(old) & set(new))

@@ -58,7 +58,8 @@ def hook_choices(task: str, policy: str, episodes: int) -> list[dict]:
         env = last["env"]
         items.append(dict(raw=raw_of[id(last["pre"])], target=last["target"], tcp=tcp, half_span=half_span, prior=prior,
                           robot=list(robot_segmentation_ids(env)), ground=list(ground_segmentation_ids(env)),
-                          stability=kw.get("stability"), config=kw.get("config")))
+                          stability=kw.get("stability"), config=kw.get("config"), base_yaw=kw.get("base_yaw", 0.0),
+                          name=kw.get("target")))
         return choose(model, tcp, half_span, prior, **kw)
 
     seeing.HookEyes.see, seeing.HookEyes.pre_grasp, hook.choose_grasp = spy_see, spy_pre_grasp, spy_choose
@@ -74,7 +75,8 @@ def hook_choices(task: str, policy: str, episodes: int) -> list[dict]:
 
 def choice_on(frame, item: dict):
     return choose_on_frame(frame, item["target"], np.array(item["robot"]), item["tcp"], item["half_span"],
-                           item["prior"], stability=item["stability"], config=item["config"])
+                           item["prior"], stability=item["stability"], config=item["config"],
+                           base_yaw=item.get("base_yaw", 0.0), name=item.get("name"))
 
 
 def _kind(choice) -> str:

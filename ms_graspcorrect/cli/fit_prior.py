@@ -86,7 +86,8 @@ def run(argv: list[str] | None = None) -> dict:
     _check(args)
     from ms_graspcorrect.baselines.policy_recordings import record_demonstrations
     from ms_graspcorrect.correction.trajectory_grasps import trajectory_grasps
-    from ms_graspcorrect.correction.grasp_prior import demonstration, fit_prior, fit_with_outcomes
+    from ms_graspcorrect.correction.grasp_prior import fit_prior
+    from ms_graspcorrect.correction.labelled_attempts import demonstration, fit_with_outcomes
     from ms_graspcorrect.envs import make_env
 
     priors = {}

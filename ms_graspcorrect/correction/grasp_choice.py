@@ -121,7 +121,7 @@ def _verdict(model, frame, prior, poses, half_span, sc, margin: float = 1.0, pri
 def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, prior: GraspPrior | None = None,
                  proposals=None, prefer_proposal: bool = False,
                  stability: StabilityConfig | None = None, config: ChoiceConfig | None = None,
-                 frame: ObjectFrame | None = None, base_yaw: float = 0.0) -> GraspChoice:
+                 frame: ObjectFrame | None = None, base_yaw: float = 0.0, target: str | None = None) -> GraspChoice:
     """Keep the policy's grasp or pick the nearest stable one (see the module docstring).
 
     ``proposals``: a list of (source, (4, 4) pose[, intent]), or a callable
@@ -134,9 +134,13 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
     ``frame``: the object's frame, when it comes from another view than ``model``'s (an earlier
     frame that saw the whole object, :mod:`.wide_view`); by default it is fitted on ``model``.
     ``base_yaw``: the robot base's world yaw (rad): a correction's target keeps to the side of the
-    object the task's grasps close on, where the prior knows one (:mod:`.grasp_prior`, ``side``)."""
+    object the task's grasps close on, where the prior knows one (:mod:`.grasp_prior`, ``side``).
+    ``target``: the object's name; one the prior lists as having no axes of its own
+    (``GraspPrior.no_axes``) has its frame's axes taken as unknown, its yaw not judged."""
     c, sc = config or ChoiceConfig(), stability or StabilityConfig()
     frame = frame if frame is not None else ObjectFrame.from_model(model)
+    if prior is not None and target is not None and target in prior.no_axes:
+        frame = replace(frame, axes_known=False)
     policy_tcp = np.asarray(policy_tcp, dtype=np.float64)
     a, prior_ok, ok, p, best = _verdict(model, frame, prior, policy_tcp[None], half_span, sc, slack=c.fitness_margin,
                                         base_yaw=base_yaw)
@@ -235,7 +239,7 @@ def route_override(model: ObjectModel, policy_tcp: np.ndarray, half_span: float,
 
 def choose_on_frame(frame, target_id: int, robot_ids: np.ndarray, tcp: np.ndarray, half_span: float,
                     prior: GraspPrior | None, min_pixels: int = 12, stability: StabilityConfig | None = None,
-                    config: ChoiceConfig | None = None) -> GraspChoice | None:
+                    config: ChoiceConfig | None = None, base_yaw: float = 0.0, name: str | None = None) -> GraspChoice | None:
     """:func:`choose_grasp` (the search alone: no proposals) on the target as one camera frame
     shows it; ``None`` when its mask holds fewer than ``min_pixels``."""
     from ms_graspcorrect.detection.geometry import ObjectView
@@ -244,7 +248,8 @@ def choose_on_frame(frame, target_id: int, robot_ids: np.ndarray, tcp: np.ndarra
     if int(mask.sum()) < min_pixels:
         return None
     model = ObjectModel.before_grasp(ObjectView.from_frame(frame, mask), frame.segmentation[0], robot_ids, tcp, stability)
-    return choose_grasp(model, tcp, half_span, prior, proposals=[], stability=stability, config=config)
+    return choose_grasp(model, tcp, half_span, prior, proposals=[], stability=stability, config=config,
+                        base_yaw=base_yaw, target=name)
 
 
 def gate_on_frame(frame, target_id: int, robot_ids: np.ndarray, tcp: np.ndarray, half_span: float,
@@ -299,10 +304,11 @@ def _at_prior(poses: np.ndarray, frame: ObjectFrame, model: ObjectModel, prior: 
         d = x * (across * frame.half_extent(x, model) * sign)[:, None]
         half = (along * frame.half_extent(y, model))[:, None] * y
         flip = side_of((rel * y).sum(1))
-        if "side" in peak:  # the side the task's grasps close on, not the pose's
+        if "side" in prior.target_window():  # the side the task's grasps close on, not the pose's
             bearing = lambda v: np.degrees(np.arctan2(v[:, 1], v[:, 0]) - base_yaw)  # noqa: E731
             off = lambda v: np.abs(np.mod(bearing(v) - peak["side"] + 180.0, 360.0) - 180.0)  # noqa: E731
-            flip = np.where(off(d + half) <= off(d - half), 1.0, -1.0)
+            a, b = off(d + half), off(d - half)
+            flip = np.where(a < b, 1.0, np.where(b < a, -1.0, flip))
         out[:, :2, 3] = frame.center + d + half * flip[:, None]
         return out
     for end, side in (("bright", 1), ("dark", 0)):

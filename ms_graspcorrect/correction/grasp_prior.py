@@ -37,7 +37,7 @@ two ways:
 
 ``ms-graspcorrect-fit-prior --outcomes`` does neither alone: it fits the spread prior on the
 successes (its floors the bounds of last resort) and a **success model** on every attempt
-(:func:`fit_with_outcomes`), which the gate reads (:mod:`.grasp_choice`).
+(:func:`.labelled_attempts.fit_with_outcomes`), which the gate reads (:mod:`.grasp_choice`).
 
 :meth:`GraspPrior.accepts` tells whether a grasp lies inside. Priors are small JSON files
 (``GraspPrior.save`` / ``load``); the package ships one per task in
@@ -57,7 +57,7 @@ import numpy as np
 from .object_frame import ObjectFrame
 from .prior_statistics import circular_median, folded_centre
 from .stability import ObjectModel
-from .success_model import SuccessModel, fit_success_model, inputs
+from .success_model import SuccessModel
 
 PRIOR_DIR = Path(__file__).parent / "priors"
 #: Tolerance floors: a demonstration set that always grasps the same way still admits these; with
@@ -82,6 +82,8 @@ OFF_CENTRE = 0.25
 #: The side's window (:attr:`GraspPrior.closes`): the demonstrations' widest bearing from their
 #: median, plus this (deg); fitted only where it comes out under 90 (the opposite side excluded).
 SIDE_MARGIN_DEG = 20.0
+#: An object is listed in :attr:`GraspPrior.no_axes` from this many of its views without axes at least.
+MIN_NO_AXES_VIEWS = 3
 #: The ends' tolerance (m from the end seen) is fitted from this many samples at least.
 MIN_END_SAMPLES = 5
 
@@ -138,6 +140,10 @@ class GraspPrior:
     #: hand at the grasp moment was still on its way (:func:`.demonstrations.trajectory_grasps`).
     #: Empty for priors fitted without it: the medians are the aim.
     closes: dict = field(default_factory=dict)
+    #: Objects (by name) whose demonstrations' views mostly had no axes of their own
+    #: (:attr:`.object_frame.ObjectFrame.axes_known`, a triangle's): their grasps' yaw is not
+    #: judged, whatever a view of them says (a noisy triangle's outline can look square).
+    no_axes: list = field(default_factory=list)
 
     def target_aim(self) -> dict:
         """Where a correction's target aims, per feature: the success model's peak, else where
@@ -177,7 +183,7 @@ class GraspPrior:
             mean = mean if (frame.polarity or not self.signed) else abs(mean)
             ok &= np.abs(across - mean) <= within("across", self.across[1])
             ok &= np.abs(features["along"] - aim.get("along", self.along[0])) <= within("along", self.along[1])
-            if "side" in window and "side" in aim:  # the side of the object the task's grasps close on
+            if "side" in window and "side" in aim and "side" in features:  # the side the task's grasps close on
                 ok &= np.abs(np.mod(features["side"] - aim["side"] + 180.0, 360.0) - 180.0) <= window["side"]
         else:  # one end of the long axis seen: the distance from it
             for end, (med, tol) in self.ends.items():
@@ -247,7 +253,7 @@ def resolve_prior(spec, task: str | None) -> GraspPrior | None:
 def fit_prior(samples: list[tuple[ObjectModel, np.ndarray]], task: str, source: str = "",
               outcomes: list[bool] | None = None, absolute_at_centre: bool = False) -> GraspPrior:
     """Fit a prior from demonstration grasps: (object model from the pre-grasp view, TCP (4, 4)[,
-    the object's frame, the TCP where the jaws closed, the robot base's yaw (rad)]).
+    the object's frame, the TCP where the jaws closed, the robot base's yaw (rad), the object's name]).
 
     With ``outcomes`` (one bool per sample) that include failures, the tolerances come from the
     outcomes (see the module docstring); otherwise from the successful samples' spread, at least
@@ -263,12 +269,13 @@ def fit_prior(samples: list[tuple[ObjectModel, np.ndarray]], task: str, source: 
         by_outcome = False
     if not samples:
         raise ValueError(f"no successful demonstration grasps to fit a prior for {task} from")
-    feats, frames, complete, closed = [], [], [], []
+    feats, frames, complete, closed, names = [], [], [], [], []
     for model, tcp, *given in samples:
         frame = given[0] if given and given[0] is not None else ObjectFrame.from_model(model)
         frames.append(frame)
         complete.append(model.complete or frame.measurable)
         base_yaw = float(given[2]) if len(given) > 2 and given[2] is not None else 0.0
+        names.append(given[3] if len(given) > 3 else None)
         feats.append({k: float(v[0]) for k, v in grasp_features(frame, model, tcp[None], base_yaw).items()})
         shut = given[1] if len(given) > 1 else None
         closed.append(None if shut is None else
@@ -290,11 +297,16 @@ def fit_prior(samples: list[tuple[ObjectModel, np.ndarray]], task: str, source: 
         return max(3 * 1.4826 * float(np.median(dev)), FLOORS[name])
 
     periods = [f.period_deg for f in frames if f.period_deg is not None]
-    # The yaw from frames whose axes are the object's (not a triangle's rectangle's).
-    ang = np.array([f["yaw"] for f, fr in zip(feats, frames) if fr.period_deg is not None and fr.axes_known])
+    # Objects whose views mostly had no axes of their own (a triangle's), and the yaw from the
+    # frames whose axes are the object's.
+    unaxed = Counter(n for n, f in zip(names, frames) if n is not None and f.period_deg is not None and not f.axes_known)
+    seen = Counter(n for n in names if n is not None)
+    no_axes = sorted(n for n, k in unaxed.items() if k >= MIN_NO_AXES_VIEWS and k > seen[n] / 2)
+    ang = np.array([f["yaw"] for f, fr, n in zip(feats, frames, names)
+                    if fr.period_deg is not None and fr.axes_known and n not in no_axes])
     yaw = None
     period = float(min(periods)) if periods else 180.0
-    if len(periods) >= max(1, len(frames) // 2) and len(ang):
+    if len(periods) >= max(1, len(frames) // 2) and len(ang) >= max(1, len(periods) // 2):
         period = min(period, 180.0)
         # Circular median on the period: unwrap around the circular mean.
         med = circular_median(ang, period)
@@ -345,51 +357,5 @@ def fit_prior(samples: list[tuple[ObjectModel, np.ndarray]], task: str, source: 
         notes.update(floors=FLOORS)
     return GraspPrior(task=task, yaw=yaw, yaw_period=period, across=stat(across, "across", not signed),
                       along=stat(along, "along", True), signed=signed, samples=len(samples), source=source,
-                      tolerance_from="outcomes" if by_outcome else "spread", notes=notes, ends=ends, closes=closes)
-
-
-def demonstration(grasp: tuple) -> tuple:
-    """:func:`fit_prior`'s sample from one of :func:`.demonstrations.trajectory_grasps`' grasps."""
-    model, tcp, info = grasp
-    return model, tcp, info.get("frame"), info.get("closed_tcp"), info.get("base_yaw")
-
-
-def fit_with_outcomes(grasps: list, task: str, source: str = ""):
-    """A task's prior and success model from labelled attempts: ``grasps`` as
-    :func:`.demonstrations.trajectory_grasps` returns them (each info with the episode's
-    ``success``, the jaws' ``half_span`` and the object's ``frame``).
-
-    The prior comes from the successful attempts (their medians, and spread tolerances at least
-    the floors: the bounds of last resort, :data:`.grasp_prior.FLOORS`); the success model from
-    every attempt whose grasp the stability model calls stable and the prior accepts (the gate
-    asks the model about those only)."""
-    from .stability import assess
-
-    outcomes = [info.get("success") for _, _, info in grasps]
-    if any(o is None for o in outcomes):
-        raise ValueError(f"{task}: the attempts do not record each episode's success")
-    outcomes = [bool(o) for o in outcomes]
-    prior = fit_prior([demonstration(g) for g, ok in zip(grasps, outcomes) if ok],
-                      task, source,
-                      absolute_at_centre=True)
-    feats, ys, unstable = [], [], 0
-    for (model, tcp, info), ok in zip(grasps, outcomes):
-        frame = info.get("frame") or ObjectFrame.from_model(model)
-        if not assess(model, tcp[None], info["half_span"], round_object=frame.period_deg is None).stable[0]:
-            unstable += 1
-            continue
-        f = grasp_features(frame, model, tcp[None])
-        if not prior.accepts(f, frame, model.complete)[0]:
-            continue
-        feats.append({k: float(v[0]) for k, v in inputs(f, model.complete or frame.measurable).items()})
-        ys.append(ok)
-    prior.notes.update(attempts=len(grasps), successes=sum(outcomes), unstable_attempts=unstable,
-                       modelled_attempts=len(ys))
-    if len(set(ys)) < 2:  # nothing to tell success from failure by: the prior alone
-        prior.notes["success_model"] = (f"not fitted: the {len(ys)} stable attempts inside the prior all "
-                                        f"{'succeeded' if ys and ys[0] else 'failed'}; record more attempts")
-        return prior
-    absolute = () if prior.signed else ("across",)
-    prior.success = fit_success_model(feats, ys, prior.yaw_period, absolute=absolute).to_dict()
-    prior.tolerance_from = "spread, with a success model"
-    return prior
+                      tolerance_from="outcomes" if by_outcome else "spread", notes=notes, ends=ends, closes=closes,
+                      no_axes=no_axes)

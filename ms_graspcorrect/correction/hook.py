@@ -305,7 +305,7 @@ class GraspCorrect(gym.Wrapper):
                 return [] if pose is None else [(self.route.name, pose, intent)]
 
             choice = choose_grasp(model, tcp, half_span, self.prior, proposals=proposals, prefer_proposal=prefer,
-                                  frame=whole, stability=c.stability, config=c.choice, base_yaw=base_yaw)
+                                  frame=whole, stability=c.stability, config=c.choice, base_yaw=base_yaw, target=rec.target)
             fallback = rec.reason if rec.detection_fallback and rec.reason else ""
             rec.policy_grasp, rec.chosen_grasp = choice.policy, choice.chosen or None
             rec.reason = choice.reason + (f"; {fallback}" if fallback else "")

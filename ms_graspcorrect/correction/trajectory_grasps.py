@@ -50,7 +50,7 @@ def trajectory_grasps(h5_path: str | Path, env, window: int = PRE_GRASP_WINDOW,
     the grasp) and ``frame``: the object's frame as the hook fits it, from earlier frames too where
     the pre-grasp view cuts the object off (:func:`.wide_view.look_back`), and ``closed_tcp``: where
     the grasp closed, on the object as that view saw it (:func:`_closed_grasp`), or ``None``, and
-    ``base_yaw``: the robot base's world yaw (rad)."""
+    ``base_yaw``: the robot base's world yaw (rad), and ``target``: the grasped object's name."""
     import h5py
     from mani_skill.trajectory.utils import dict_to_list_of_dicts
 
@@ -77,7 +77,7 @@ def trajectory_grasps(h5_path: str | Path, env, window: int = PRE_GRASP_WINDOW,
                 between = trigger.between_jaws(env, frame, 0)
                 if not between:
                     continue
-                seg, _, _ = grasp_target(u, 0, between)
+                seg, name, _ = grasp_target(u, 0, between)
                 tcp = u.agent.tcp.pose.to_transformation_matrix()[0].cpu().numpy().astype(np.float64)
                 half_span = float(u.agent.robot.get_qpos()[0, -2:].mean())
                 w = min(window, int(t))
@@ -97,7 +97,7 @@ def trajectory_grasps(h5_path: str | Path, env, window: int = PRE_GRASP_WINDOW,
                     closed = _closed_grasp(u, states, int(t), int(t) - w, seg)
                     out.append((model, tcp, dict(episode_id=ep["episode_id"], step=int(t), success=ep.get("success"),
                                                  half_span=half_span, frame=frame, closed_tcp=closed,
-                                                 base_yaw=_yaw(u.agent.robot.pose))))
+                                                 base_yaw=_yaw(u.agent.robot.pose), target=name)))
                 break
     return out
 

@@ -59,3 +59,35 @@ def test_a_triangles_frame_has_no_axes_and_its_yaw_is_not_judged():
     assert kept.keep and kept.reason == "policy-grasp-stable" and kept.policy["object"]["axes_known"] is False
     turned = choose_grasp(square, top_down_tcp(0.0, 0.0, 0.012, 20.0 + 45.0), half_span=0.03, prior=prior)
     assert not turned.keep and "prior" in turned.reason
+
+
+def test_a_prior_names_the_objects_without_axes_and_their_yaw_is_never_judged():
+    """Fitted from demonstrations that name their objects (as SortShape-v2's do), the prior lists
+    the triangle, whose views had no axes, and fits its yaw from the cubes alone. A grasp on an
+    object of that name is not judged on its yaw even where its view looks square (a noisy
+    triangle's outline can: realistic sensing on SortShape-v2 seed 4005)."""
+    from ms_graspcorrect.correction.grasp_prior import fit_prior
+
+    tri = ObjectModel.from_view(box_view(0.03, 0.03, 0.02, yaw_deg=20.0, corners=3))
+    cube = ObjectModel.from_view(box_view(0.03, 0.03, 0.02, yaw_deg=20.0))
+    side = np.degrees(np.arctan2(*ObjectFrame.from_model(tri).major[::-1]))
+    samples = [(tri, top_down_tcp(*ObjectFrame.from_model(tri).center, 0.012, side + 45.0 + d), None, None, 0.0,
+                "triangular_prism") for d in (-2.0, 0.0, 2.0, 4.0)]
+    samples += [(cube, top_down_tcp(0.0, 0.0, 0.012, 20.0 + d), None, None, 0.0, "cube") for d in (-3.0, -1.0, 0.0, 1.0, 3.0, 5.0)]
+    prior = fit_prior(samples, "t")
+    assert prior.no_axes == ["triangular_prism"]
+    assert prior.yaw is not None and abs(prior.yaw[0]) < 5.0  # the cubes' yaw, not pulled toward 45
+    turned = top_down_tcp(0.0, 0.0, 0.012, 20.0 + 45.0)
+    kept = choose_grasp(cube, turned, half_span=0.03, prior=prior, target="triangular_prism")
+    assert kept.keep and kept.reason == "policy-grasp-stable" and kept.policy["object"]["axes_known"] is False
+    assert not choose_grasp(cube, turned, half_span=0.03, prior=prior, target="cube").keep
+
+
+def test_a_prior_from_triangles_alone_has_no_yaw():
+    from ms_graspcorrect.correction.grasp_prior import fit_prior
+
+    tri = ObjectModel.from_view(box_view(0.03, 0.03, 0.02, yaw_deg=20.0, corners=3))
+    frame = ObjectFrame.from_model(tri)
+    side = np.degrees(np.arctan2(*frame.major[::-1]))
+    prior = fit_prior([(tri, top_down_tcp(*frame.center, 0.012, side + 45.0 + d)) for d in (-2.0, 0.0, 2.0, 4.0)], "t")
+    assert prior.yaw is None and prior.no_axes == []  # unnamed objects: no list, and no yaw to judge

@@ -20,7 +20,8 @@ from ms_graspcorrect.tasks.stock import grasp_spec
 from ms_graspcorrect.correction import GraspCorrect
 from ms_graspcorrect.baselines.policy_recordings import record_demonstrations
 from ms_graspcorrect.correction.trajectory_grasps import trajectory_grasps
-from ms_graspcorrect.correction.grasp_prior import demonstration, fit_prior, folded_centre
+from ms_graspcorrect.correction.grasp_prior import fit_prior, folded_centre
+from ms_graspcorrect.correction.labelled_attempts import demonstration
 from ms_graspcorrect.correction.object_frame import outline_solidity
 from ms_graspcorrect.correction.stability import ObjectModel
 from ms_graspcorrect.envs import episode_steps, make_env
@@ -154,3 +155,19 @@ def test_a_ring_correction_goes_to_the_wall_the_task_grasps(base_yaw):
     closes["window"] = {k: v for k, v in prior.closes["window"].items() if k != "side"}
     blind = choose_grasp(ring, policy, half_span=0.0225, prior=replace(prior, closes=closes), base_yaw=base_yaw)
     assert float((rot.T @ blind.pose[:2, 3])[0]) == pytest.approx(WALL, abs=0.003), blind.chosen
+
+
+def test_the_side_is_fitted_only_where_the_demonstrations_agree_on_it():
+    """Grasps closed on the -x wall of a ring give the side 180 deg and a window under 90; half
+    of them on the +x wall give none (the demonstrations say nothing of which wall); a robot base
+    turned 90 deg turns the bearing with it."""
+    ring = ObjectModel.from_view(box_view(0.055, 0.055, 0.02, hole=0.0286))
+    near = [top_down_tcp(-WALL + dx, dy, 0.012, 0.0) for dx, dy in zip(np.linspace(-0.001, 0.001, 8), np.linspace(-0.002, 0.002, 8))]
+    far = [top_down_tcp(WALL + dx, dy, 0.012, 0.0) for dx, dy in zip(np.linspace(-0.001, 0.001, 8), np.linspace(-0.002, 0.002, 8))]
+    one = fit_prior([(ring, t, None, t, 0.0) for t in near], TASK)
+    assert one.closes["side"] == pytest.approx(180.0, abs=1.0) or one.closes["side"] == pytest.approx(-180.0, abs=1.0)
+    assert one.target_window()["side"] < 90.0
+    both = fit_prior([(ring, t, None, t, 0.0) for t in near + far], TASK)
+    assert "side" not in both.closes and "side" not in both.target_window()
+    turned = fit_prior([(ring, t, None, t, np.pi / 2) for t in near], TASK)
+    assert turned.closes["side"] == pytest.approx(90.0, abs=1.0)  # 180 in the world, 90 from a base facing +y
