@@ -116,7 +116,8 @@ def pooled(render: Callable[[int], object], k: int, whole: ObjectFrame, model: O
     """``whole`` (fitted on the noisy frame ``k`` steps back) with its centre the mean of its own
     and those of the frames ``steps`` further back that also see the object whole, where o_t(g)-W
     (``model``, its frame ``part``) saw it, and its points all of theirs (the second look registers
-    onto them: :func:`.look_again.registered_motion`)."""
+    onto them: :func:`.look_again.registered_motion`); the span of its ends follows the centre, so
+    the ends stay where ``whole`` saw them."""
     centres, points = [whole.center], [whole.points]
     for _, wide in _views_back(render, [k + int(e) for e in steps], model, target_id, robot_ids, tcp, min_pixels,
                                min_agreement, stability):
@@ -130,7 +131,10 @@ def pooled(render: Callable[[int], object], k: int, whole: ObjectFrame, model: O
         points.append(other.points)
     if len(centres) == 1:
         return whole
-    return replace(whole, center=np.mean(centres, 0), points=np.concatenate(points))
+    center = np.mean(centres, 0)
+    moved = float((center - whole.center) @ whole.major) if whole.period_deg == 180.0 else 0.0
+    return replace(whole, center=center, points=np.concatenate(points),  # the ends stay where they were seen
+                   span=(whole.span[0] - moved, whole.span[1] - moved))
 
 
 #: On noisy views, whether the object's outline runs on a rim, and whether a handle stands off it,

@@ -59,6 +59,24 @@ def test_a_noisy_whole_views_centre_is_pooled_with_its_neighbours_until_the_obje
     assert pooled(frames.get, 10, whole, *args) is whole
 
 
+def test_a_pooled_frame_keeps_a_long_objects_ends_where_they_were_seen():
+    """A peg (a dark head) seen whole on three noisy frames 1-2 mm apart along it: pooling moves
+    the centre, and the span of its ends moves with it (it stayed the first frame's, so the
+    distances from the ends were off by the centre's move)."""
+    peg = dict(length=0.1, width=0.02, height=0.02, dark_end=True, camera_xy=(0.0, 0.0), camera_height=0.45)
+    shot = lambda c: _shot(None, view=box_view(**peg, center=c))  # noqa: E731
+    part_model = _model(shot((0.0, 0.0)))
+    part = ObjectFrame.from_model(part_model)
+    frames = {10: shot((0.002, 0.0)), 11: shot((-0.001, 0.0)), 12: shot((0.0005, 0.0))}
+    wide = _model(frames[10])
+    whole = along_part_axes(ObjectFrame.from_model(wide), wide, part)
+    assert whole.period_deg == 180.0 and whole.polarity
+    out = pooled(frames.get, 10, whole, part_model, part, TARGET, np.array([1]), np.eye(4), 12, 0.9)
+    assert np.linalg.norm(out.center - whole.center) > 0.0005  # the centre moved
+    ends = lambda f: f.center[None] + np.outer(f.span, f.major)  # noqa: E731
+    assert np.allclose(ends(out), ends(whole), atol=1e-9)
+
+
 def test_a_noisy_second_look_follows_a_turn_a_fit_from_no_turn_stalls_on(monkeypatch):
     """The ring moved (8, 4) mm and turned 15 deg under the approach; a finger hides one wall at
     the second look. With every point 1.5 mm off (a noisy camera), the registration from no turn
