@@ -33,7 +33,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .grasp_prior import GraspPrior, ObjectFrame, grasp_features
+from .grasp_prior import GraspPrior, ObjectFrame, bearing, grasp_features, side_gap
 from .stability import ObjectModel, StabilityConfig, assess
 from .success_model import inputs
 
@@ -305,9 +305,7 @@ def _at_prior(poses: np.ndarray, frame: ObjectFrame, model: ObjectModel, prior: 
         half = (along * frame.half_extent(y, model))[:, None] * y
         flip = side_of((rel * y).sum(1))
         if "side" in prior.target_window():  # the side the task's grasps close on, not the pose's
-            bearing = lambda v: np.degrees(np.arctan2(v[:, 1], v[:, 0]) - base_yaw)  # noqa: E731
-            off = lambda v: np.abs(np.mod(bearing(v) - peak["side"] + 180.0, 360.0) - 180.0)  # noqa: E731
-            a, b = off(d + half), off(d - half)
+            a, b = (side_gap(bearing(v, base_yaw), peak["side"]) for v in (d + half, d - half))
             flip = np.where(a < b, 1.0, np.where(b < a, -1.0, flip))
         out[:, :2, 3] = frame.center + d + half * flip[:, None]
         return out

@@ -88,6 +88,17 @@ MIN_NO_AXES_VIEWS = 3
 MIN_END_SAMPLES = 5
 
 
+def bearing(offsets: np.ndarray, base_yaw: float = 0.0) -> np.ndarray:
+    """(K,) the bearing (deg, in [-180, 180)) of xy ``offsets`` (K, 2) from an object's centre, in
+    the frame of a robot base of world yaw ``base_yaw`` (rad): a grasp's ``side``."""
+    return np.mod(np.degrees(np.arctan2(offsets[:, 1], offsets[:, 0]) - base_yaw) + 180.0, 360.0) - 180.0
+
+
+def side_gap(a, b) -> np.ndarray:
+    """How far apart (deg, 0-180) bearings ``a`` and ``b`` are."""
+    return np.abs(np.mod(np.asarray(a) - b + 180.0, 360.0) - 180.0)
+
+
 def grasp_features(frame: ObjectFrame, model: ObjectModel, poses: np.ndarray, base_yaw: float = 0.0) -> dict[str, np.ndarray]:
     """(K,) yaw (deg), across and along for TCP ``poses`` (K, 4, 4) on the object, the distances
     from its ends, and ``side``: the bearing (deg, in [-180, 180)) of the TCP from the object's
@@ -107,8 +118,8 @@ def grasp_features(frame: ObjectFrame, model: ObjectModel, poses: np.ndarray, ba
     period = frame.period_deg or 180.0
     yaw = np.mod(ang, min(period, 180.0))
     from_dark, from_bright = frame.from_ends(poses[:, :2, 3])
-    side = np.mod(np.degrees(np.arctan2(d[:, 1], d[:, 0]) - base_yaw) + 180.0, 360.0) - 180.0
-    return dict(yaw=yaw, across=across, along=along, from_dark=from_dark, from_bright=from_bright, side=side)
+    return dict(yaw=yaw, across=across, along=along, from_dark=from_dark, from_bright=from_bright,
+                side=bearing(d, base_yaw))
 
 
 @dataclass
@@ -184,7 +195,7 @@ class GraspPrior:
             ok &= np.abs(across - mean) <= within("across", self.across[1])
             ok &= np.abs(features["along"] - aim.get("along", self.along[0])) <= within("along", self.along[1])
             if "side" in window and "side" in aim and "side" in features:  # the side the task's grasps close on
-                ok &= np.abs(np.mod(features["side"] - aim["side"] + 180.0, 360.0) - 180.0) <= window["side"]
+                ok &= side_gap(features["side"], aim["side"]) <= window["side"]
         else:  # one end of the long axis seen: the distance from it
             for end, (med, tol) in self.ends.items():
                 v = np.asarray(features.get(f"from_{end}", np.nan), dtype=np.float64)
@@ -344,7 +355,7 @@ def fit_prior(samples: list[tuple[ObjectModel, np.ndarray]], task: str, source: 
         if closes["along"] >= OFF_CENTRE:  # off the middle: on which side of the object
             v = np.array([closed[i]["side"] for i in shut])
             med = circular_median(v, 360.0)
-            reach = float(np.abs(np.mod(v - med + 180.0, 360.0) - 180.0).max()) + SIDE_MARGIN_DEG
+            reach = float(side_gap(v, med).max()) + SIDE_MARGIN_DEG
             if reach < 90.0:
                 closes["side"], window["side"] = round(med, 2), round(reach, 2)
         closes["window"] = window
