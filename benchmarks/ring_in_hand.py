@@ -38,7 +38,7 @@ import numpy as np
 import torch
 
 from ms_graspcorrect.correction import hook as hook_module
-from ms_graspcorrect.correction import look_again
+from ms_graspcorrect.correction import look_again, seeing
 
 from ms_graspcorrect.baselines.policies import load_policy
 from ms_graspcorrect.tasks.stock import grasp_spec
@@ -66,7 +66,7 @@ def plant_truth(kinds: list[str], ring_at_reset, ring_now) -> None:
     """Replace the hook's measured frame (``"frame"``: centre and axes of the whole view) and the
     second look's measured move (``"look"``) by the ring's true ones (``ring_at_reset()``,
     ``ring_now()``: its pose (4, 4) at reset and now)."""
-    look_back = hook_module.look_back
+    look_back = seeing.look_back
 
     def true_frame(*a, **kw):
         frame, k = look_back(*a, **kw)
@@ -83,7 +83,7 @@ def plant_truth(kinds: list[str], ring_at_reset, ring_now) -> None:
         return move[:2, :2] @ c + move[:2, 3] - c, float(np.degrees(np.arctan2(move[1, 0], move[0, 0]))), "true move"
 
     if "frame" in kinds:
-        hook_module.look_back = true_frame
+        seeing.look_back = true_frame
     if "look" in kinds:
         look_again.object_move = true_move
 

@@ -3,7 +3,7 @@
 the hook, the share of the exact gain kept under realistic sensing, and whether the task meets
 issue 30's bar (:data:`BAR_GAIN`).
 
-    python benchmarks/sensing_table.py REALISTIC_ROWS EXACT_ROWS [EXACT_ROWS ...] [--oracle-rows ROWS ...]
+    python benchmarks/sensing_table.py REALISTIC_ROWS EXACT_ROWS [EXACT_ROWS ...] [--oracle-rows ROWS ...] [--seed-sets N ...]
 
 REALISTIC_ROWS: episodes.jsonl files (or folders holding one) with condition ``with-realistic``;
 EXACT_ROWS: those with ``without`` and ``with`` for the same tasks, policies and seeds (and
@@ -11,11 +11,12 @@ EXACT_ROWS: those with ``without`` and ``with`` for the same tasks, policies and
 ``--oracle-rows``: more rows of which only the ``oracle`` ones are read (an earlier hook's run,
 whose oracle re-grasps at the reference grasp just the same). The folders may be given in any
 split (each row is placed by its condition); where two hold a row of the same episode and
-condition, the one listed first is read.
+condition, the one listed first is read. ``--seed-sets``: only the rows of those seed sets.
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 from collections import defaultdict
 from pathlib import Path
@@ -89,13 +90,21 @@ def table(realistic: list[dict], exact: list[dict]) -> str:
     return "\n".join(lines)
 
 
-if __name__ == "__main__":
-    args = sys.argv[1:]
-    extra = args[args.index("--oracle-rows") + 1:] if "--oracle-rows" in args else []
-    args = args[:args.index("--oracle-rows")] if "--oracle-rows" in args else args
-    if len(args) < 2:
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], usage=__doc__.split("\n\n")[1].strip())
+    ap.add_argument("rows", nargs="+", help="episodes.jsonl files or folders holding one, newest first")
+    ap.add_argument("--oracle-rows", nargs="*", default=[], help="rows of which only the oracle ones are read")
+    ap.add_argument("--seed-sets", nargs="*", type=int, default=None, help="only these seed sets (default: all)")
+    args = ap.parse_args()
+    if len(args.rows) < 2:
         sys.exit(__doc__)
-    oracle = [r for r in _rows(extra) if r["condition"] == "oracle"]
-    rows = oracle + _rows(args)  # the positional rows' oracle, where they hold one, over --oracle-rows'
+    oracle = [r for r in _rows(args.oracle_rows) if r["condition"] == "oracle"]
+    rows = oracle + _rows(args.rows)  # the positional rows' oracle, where they hold one, over --oracle-rows'
+    if args.seed_sets is not None:
+        rows = [r for r in rows if r["seed_set"] in args.seed_sets]
     real = [r for r in rows if r["condition"] == "with-realistic"]
     print(table(real, [r for r in rows if r["condition"] in ("without", "with", "oracle")]))
+
+
+if __name__ == "__main__":
+    main()

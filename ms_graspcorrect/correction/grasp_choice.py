@@ -148,7 +148,8 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
     policy = dict(a.summary(0), prior_ok=bool(prior_ok[0]), features=feats,
                   object=dict(extents_mm=(frame.extents * 1000).round(1).tolist(), period_deg=frame.period_deg,
                               polarity=frame.polarity, complete=model.complete, rim_fit=frame.circle,
-                              whole_frame=frame.whole, ends=list(frame.ends), axes_known=frame.axes_known))
+                              whole_frame=frame.whole, ends=list(frame.ends), axes_known=frame.axes_known,
+                              views=frame.views))
     if np.isfinite(p[0]):
         policy.update(predicted_success=round(float(p[0]), 3), predicted_best=round(float(best[0]), 3))
     if ok[0]:

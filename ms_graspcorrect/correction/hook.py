@@ -54,18 +54,18 @@ from .control import check_control_mode, control_action
 from .execution import check_correction, plan_regrasp
 from .grasp_choice import choose_grasp, gate_on_frame, route_override
 from .grasp_prior import ObjectFrame, resolve_prior
-from .proposal import compose_goal, route_proposal
+from .proposal import compose_goal, route_candidates, route_proposal
 from .recording import OUTER_RECORDER_MESSAGE, outer_recorder
 from .records import CorrectionRecord, RecordWriter
 from .routes import ActionRoute, is_learned, is_reference, make_route
 from .seeing import HookEyes
 from .look_again import follow_object, object_rise
-from .twin_env import TwinEnv, frame_steps_back
+from .twin_env import TwinEnv
 from .snapshots import SnapshotRing
 from .stability import ObjectModel
 from .target import grasp_target, task_id
 from .trigger import GraspTrigger, grasp_limit
-from .wide_view import WIDE_STEPS, look_back
+from .wide_view import WIDE_STEPS
 
 class GraspCorrect(gym.Wrapper):
     """Wrap a ManiSkill Panda env (panda_wristcam, any obs mode) so that its policy's grasps are
@@ -292,18 +292,7 @@ class GraspCorrect(gym.Wrapper):
                 return None
         else:
             t0 = time.perf_counter()
-            vlm = self.detector.selector.name != "offline-geometry"
-            prefer = self.route.needs_goal_image or vlm or c.strategy == "gated"
-            detect = c.detect == "always" or (c.detect == "auto" and prefer)
-
-            def proposals(nothing_found: bool):
-                if not (detect or (nothing_found and c.detect != "never")):
-                    return []
-                pose = self._proposal(rec, stages)
-                # Intent: contacts a VLM chose (not its offline fallback's), or a GCBC action.
-                intent = self.route.needs_goal_image or (vlm and not rec.detection_fallback)
-                return [] if pose is None else [(self.route.name, pose, intent)]
-
+            proposals, prefer = route_candidates(self.route, self.detector, c, rec, lambda: self._proposal(rec, stages))
             choice = choose_grasp(model, tcp, half_span, self.prior, proposals=proposals, prefer_proposal=prefer,
                                   frame=whole, stability=c.stability, config=c.choice, base_yaw=base_yaw, target=rec.target)
             fallback = rec.reason if rec.detection_fallback and rec.reason else ""
@@ -356,11 +345,9 @@ class GraspCorrect(gym.Wrapper):
 
     def _whole_view(self, b: int, rec: CorrectionRecord, model: ObjectModel, target_id: int, tcp: np.ndarray):
         """The object's frame, from earlier frames too where o_t(g)-W cuts the object off (:mod:`.wide_view`)."""
-        w, shadow = rec.pre_frame_steps, self.config.pre_frame == "shadow"
-        see = lambda k, aside=False: self.eyes.see(frame_steps_back(self.env, self.snapshots, self.twin, b, shadow, w + k), aside=aside)  # noqa: E731
-        frame, k = look_back(see, target_id, robot_segmentation_ids(self.env), tcp, model, min_pixels=self.config.min_pixels,
-                             stability=self.config.stability, extra=lambda k: see(k, aside=True))
-        rec.whole_view_steps = None if k is None else w + k
+        c = self.config
+        frame, rec.whole_view_steps = self.eyes.whole_view(self.env, self.snapshots, self.twin, b, c.pre_frame == "shadow",
+                                                           rec.pre_frame_steps, target_id, tcp, model, c.min_pixels, c.stability)
         return frame
 
     def _look_again(self, b: int) -> None:

@@ -60,6 +60,10 @@ class ObjectFrame:
     #: against them says nothing of the object. Not measured on a repaired view (imperfect
     #: sensing): its outline's symmetry is the noise's as much as the object's.
     axes_known: bool = True
+    #: How many frames' readings it combines (on noisy views, :mod:`.wide_view`): the rims a vote
+    #: took it from (:func:`~.wide_view.voted_frame`), the views a pooled centre is the mean of
+    #: (:func:`~.wide_view.pooled`); 1: one view's.
+    views: int = 1
 
     def from_ends(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(K,) distance (m) along the long axis from the dark end and from the bright end to

@@ -60,6 +60,28 @@ def route_proposal(env, detector, route, composer, config: CorrectionConfig, rec
     return pose
 
 
+def route_candidates(route, detector, config: CorrectionConfig, rec: CorrectionRecord,
+                     propose: Callable[[], np.ndarray | None]) -> tuple[Callable[[bool], list], bool]:
+    """(proposals, prefer) for :func:`~.grasp_choice.choose_grasp`: ``proposals(nothing_found)``
+    lists the route's grasp (``propose()``: :func:`route_proposal` for this correction) as
+    ``(name, pose, intent)`` where detection is due (``config.detect``: ``always``, ``auto`` where
+    the route is preferred, or only when no stable grasp was found), and ``prefer`` whether the
+    route's grasp is preferred to the nearest stable one (a goal-image route, a VLM, or the
+    ``gated`` strategy). Intent: contacts a VLM chose (not its offline fallback's), or a GCBC action."""
+    vlm = detector.selector.name != "offline-geometry"
+    prefer = route.needs_goal_image or vlm or config.strategy == "gated"
+    detect = config.detect == "always" or (config.detect == "auto" and prefer)
+
+    def proposals(nothing_found: bool) -> list:
+        if not (detect or (nothing_found and config.detect != "never")):
+            return []
+        pose = propose()
+        intent = route.needs_goal_image or (vlm and not rec.detection_fallback)
+        return [] if pose is None else [(route.name, pose, intent)]
+
+    return proposals, prefer
+
+
 def compose_goal(env, composer, rec: CorrectionRecord, st: dict, contacts: np.ndarray):
     """Stage 2: the goal image o*_t(g) for ``contacts`` from both frames, noted in the record."""
     frame, seg = st["frame"], st["frame"].segmentation[0]

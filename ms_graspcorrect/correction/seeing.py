@@ -17,6 +17,7 @@ from ms_graspcorrect.perception_repair import PerceptionConfig, repair_frame, ta
 from ms_graspcorrect.sensing import SensingConfig, Sensor, ground_segmentation_ids
 
 from .twin_env import frame_steps_back, pre_grasp_frame
+from .wide_view import look_back
 
 
 class HookEyes:
@@ -83,6 +84,21 @@ class HookEyes:
             rec.reason = f"perception-uncertain: a second view keeps the policy's grasp ({rec.reason})"
             return True
         return False
+
+    def whole_view(self, env, snapshots, twin, b: int, shadow: bool, w: int, target_id: int, tcp, model,
+                   min_pixels: int, stability) -> tuple:
+        """(the object's frame, steps before t(g) of the earlier frame it came from or ``None``) for
+        a grasp scored on ``model`` (o_t(g)-W, ``w`` steps back): :func:`~.wide_view.look_back` on
+        the earlier frames as this camera sees them, the frames it votes on or pools with through
+        the sensor's side stream."""
+        from ms_graspcorrect.grasp_moment import robot_segmentation_ids
+
+        def see(k: int, aside: bool = False):
+            return self.see(frame_steps_back(env, snapshots, twin, b, shadow, w + k), aside=aside)
+
+        frame, k = look_back(see, target_id, robot_segmentation_ids(env), tcp, model, min_pixels=min_pixels,
+                             stability=stability, extra=lambda k: see(k, aside=True))
+        return frame, (None if k is None else w + k)
 
     def first_trusted(self, shots, target_id: int) -> tuple[int, tuple, dict | None]:
         """(k, shot, confidence) of the first of ``shots`` (an iterable of ``(frame, ...)`` tuples,

@@ -17,7 +17,8 @@ of the episode (snapshots the hook keeps anyway); nothing is read from the simul
 On noisy (repaired) views one frame's reading is not trusted alone: whether the object is a round
 body with a rim and a handle is voted on by o_t(g)-W and the two frames before it
 (:func:`voted_frame`), and a whole view's centre is the mean over it and the two frames before it
-that see the object whole too (:func:`pooled`).
+that see the object whole too (:func:`pooled` for an earlier whole view, :func:`centred_with_neighbours`
+where o_t(g)-W itself sees the object whole).
 """
 
 from __future__ import annotations
@@ -131,10 +132,33 @@ def pooled(render: Callable[[int], object], k: int, whole: ObjectFrame, model: O
         points.append(other.points)
     if len(centres) == 1:
         return whole
+    return recentred(replace(whole, points=np.concatenate(points)), centres)
+
+
+def recentred(frame: ObjectFrame, centres: list[np.ndarray]) -> ObjectFrame:
+    """``frame`` with its centre the mean of ``centres`` (its own first), its ``views`` their
+    number; the span of its ends moves with the centre, so the ends stay where ``frame`` saw them."""
     center = np.mean(centres, 0)
-    moved = float((center - whole.center) @ whole.major) if whole.period_deg == 180.0 else 0.0
-    return replace(whole, center=center, points=np.concatenate(points),  # the ends stay where they were seen
-                   span=(whole.span[0] - moved, whole.span[1] - moved))
+    moved = float((center - frame.center) @ frame.major) if frame.period_deg == 180.0 else 0.0
+    return replace(frame, center=center, span=(frame.span[0] - moved, frame.span[1] - moved), views=len(centres))
+
+
+def centred_with_neighbours(frame: ObjectFrame, model: ObjectModel, neighbours: list[ObjectModel]) -> ObjectFrame:
+    """On noisy views where o_t(g)-W sees the object whole (``model``, its frame ``frame``): its
+    centre the mean of its own and those of ``neighbours`` (the frames the vote read, one and two
+    steps before it, where the object lay still) that see the object whole too, as the same kind
+    of outline (a rim, or not). Only the centre moves (the ends with it): the axes, symmetry,
+    extents and points stay o_t(g)-W's, seen closest. The neighbours need not read the same
+    symmetry (a near-square's noisy outline reads 90 or 180 deg from frame to frame, and its
+    centre does not depend on that) nor be as large (a frame whose mask bled is the larger one)."""
+    if not (model.robust and model.complete):
+        return frame
+    centres = [frame.center]
+    for m in neighbours:
+        other = ObjectFrame.from_model(m) if m.complete else None
+        if other is not None and other.circle == frame.circle:
+            centres.append(other.center)
+    return frame if len(centres) == 1 else recentred(frame, centres)
 
 
 #: On noisy views, whether the object's outline runs on a rim, and whether a handle stands off it,
@@ -153,8 +177,14 @@ def voted_frame(render: Callable[[int], object], frame: ObjectFrame, model: Obje
     of those see one pointing the same way (within 45 deg; its direction their handles' mean).
     ``frame`` itself (the same object) when fewer than three frames can vote or the vote agrees
     with it; a rim is never voted away."""
-    frames = [frame] + [ObjectFrame.from_model(m) for _, m in _views_back(render, steps, model, target_id, robot_ids,
-                                                                          tcp, min_pixels, min_agreement, stability)]
+    neighbours = [m for _, m in _views_back(render, steps, model, target_id, robot_ids, tcp, min_pixels,
+                                            min_agreement, stability)]
+    return vote(frame, neighbours)
+
+
+def vote(frame: ObjectFrame, neighbours: list[ObjectModel]) -> ObjectFrame:
+    """:func:`voted_frame`'s vote of o_t(g)-W's ``frame`` and the models of the frames before it."""
+    frames = [frame] + [ObjectFrame.from_model(m) for m in neighbours]
     rims = [f for f in frames if f.circle]
     if len(frames) < 3 or 2 * len(rims) <= len(frames):
         return frame
@@ -172,7 +202,7 @@ def voted_frame(render: Callable[[int], object], frame: ObjectFrame, model: Obje
         mean = np.mean([f.major for f in handles], 0)
         major, period = mean / max(float(np.linalg.norm(mean)), 1e-9), 180.0
     return replace(base, center=np.mean([f.center for f in rims], 0), major=major, period_deg=period,
-                   polarity=has_handle, ends=(False, False), span=(0.0, 0.0))
+                   polarity=has_handle, ends=(False, False), span=(0.0, 0.0), views=len(rims))
 
 
 def _sides(model: ObjectModel, center: np.ndarray, axis: np.ndarray, width: float):
@@ -223,13 +253,19 @@ def look_back(render: Callable[[int], object], target_id: int, robot_ids: np.nda
     A frame into whose mask o_t(g)-W's points do not fall (``min_agreement``) shows the object
     elsewhere: it moved, and the search stops there. On noisy views the frames voted on or pooled
     with (:func:`voted_frame`, :func:`pooled`) are rendered by ``extra`` (default ``render``; the
-    hook's draws its noise aside, so the frames it renders anyway keep theirs)."""
+    hook's draws its noise aside, so the frames it renders anyway keep theirs); where o_t(g)-W
+    sees the object whole, the frames the vote read also pool its centre
+    (:func:`centred_with_neighbours`)."""
     extra = extra or render
     frame = ObjectFrame.from_model(model)
-    if model.robust:
-        voted = voted_frame(extra, frame, model, target_id, robot_ids, tcp, min_pixels, min_agreement, stability)
+    if model.robust:  # the frames one and two steps before o_t(g)-W vote, and pool a whole view's centre
+        neighbours = [m for _, m in _views_back(extra, REPAIRED_VOTE_STEPS, model, target_id, robot_ids, tcp,
+                                                min_pixels, min_agreement, stability)]
+        voted = vote(frame, neighbours)
         if voted is not frame:
             return voted, None
+        if model.complete:
+            return centred_with_neighbours(frame, model, neighbours), None
     if model.complete:
         return frame, None
     elongated = frame.period_deg == 180.0 and frame.polarity and not frame.circle

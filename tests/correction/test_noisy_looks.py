@@ -11,7 +11,7 @@ from ms_graspcorrect.cameras import CameraFrame
 from ms_graspcorrect.correction import look_again
 from ms_graspcorrect.correction.object_frame import ObjectFrame
 from ms_graspcorrect.correction.stability import ObjectModel
-from ms_graspcorrect.correction.wide_view import along_part_axes, look_back, pooled, voted_frame
+from ms_graspcorrect.correction.wide_view import along_part_axes, centred_with_neighbours, look_back, pooled, voted_frame
 from ms_graspcorrect.detection.geometry import ObjectView
 
 from .synthetic_view import box_view
@@ -55,6 +55,7 @@ def test_a_noisy_whole_views_centre_is_pooled_with_its_neighbours_until_the_obje
     out = pooled(frames.get, 10, whole, *args)
     assert np.linalg.norm(out.center) < 0.5 * np.linalg.norm(whole.center)
     assert len(out.points) > 2.5 * len(whole.points)
+    assert whole.views == 1 and out.views == 3  # the record says how many frames its centre is the mean of
     frames[11] = _shot((0.02, 0.0))  # the ring has moved: nothing further back is the same ring
     assert pooled(frames.get, 10, whole, *args) is whole
 
@@ -75,6 +76,26 @@ def test_a_pooled_frame_keeps_a_long_objects_ends_where_they_were_seen():
     assert np.linalg.norm(out.center - whole.center) > 0.0005  # the centre moved
     ends = lambda f: f.center[None] + np.outer(f.span, f.major)  # noqa: E731
     assert np.allclose(ends(out), ends(whole), atol=1e-9)
+
+
+def test_a_noisy_view_that_sees_the_object_whole_takes_its_centre_from_its_neighbours_too():
+    """o_t(g)-W sees the ring whole, 1.5 mm off where it is; the two frames before it (the ones
+    the vote reads) see it whole too, each off its own way. Its centre is their mean, nearer the
+    truth; its axes, extents and points stay its own. An exact view, or a neighbour that reads
+    another kind of outline (a rim), is not pooled with."""
+    model = _model(_shot((0.0015, 0.0005)))
+    assert model.robust and model.complete
+    frame = ObjectFrame.from_model(model)
+    frames = {1: _shot((-0.0015, 0.0)), 2: _shot((0.0003, -0.0008))}
+    out, k = look_back(frames.get, TARGET, np.array([1]), np.eye(4), model)
+    assert k is None and out.views == 3
+    assert np.linalg.norm(out.center) < 0.5 * np.linalg.norm(frame.center)
+    assert np.allclose(out.major, frame.major) and np.allclose(out.extents, frame.extents) and np.array_equal(out.points, frame.points)
+    exact = replace(model, robust=False)
+    assert look_back(frames.get, TARGET, np.array([1]), np.eye(4), exact)[0].views == 1
+    mug = _model(_shot(None, view=box_view(0.055, 0.055, 0.09, disc=True)))
+    assert ObjectFrame.from_model(mug).circle
+    assert centred_with_neighbours(frame, model, [_model(frames[1]), mug]).views == 2
 
 
 def test_a_noisy_second_look_follows_a_turn_a_fit_from_no_turn_stalls_on(monkeypatch):
@@ -113,7 +134,7 @@ def test_a_mugs_rim_one_noisy_frame_lost_is_voted_back_by_its_neighbours():
     assert lost.robust and not frame.circle  # read as elongated: the task's yaw would be judged off its rectangle
     frames = {1: _shot(None, view=mug), 2: _shot(None, view=mug)}
     voted = voted_frame(frames.get, frame, lost, TARGET, np.array([1]), np.eye(4))
-    assert voted.circle and voted.polarity and voted.period_deg == 180.0
+    assert voted.circle and voted.polarity and voted.period_deg == 180.0 and voted.views == 2  # the neighbours' two rims
     assert voted.major @ np.array([1.0, 0.0]) > 0.99 and np.linalg.norm(voted.center) < 0.002  # the handle toward +x
     frames[2] = _shot(None, view=box_view(0.055, 0.055, 0.09, disc=True, handle=0.02, center=(0.03, 0.0)))
     assert voted_frame(frames.get, frame, lost, TARGET, np.array([1]), np.eye(4)) is frame  # moved: two frames, no vote
