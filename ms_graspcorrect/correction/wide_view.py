@@ -143,21 +143,17 @@ def recentred(frame: ObjectFrame, centres: list[np.ndarray]) -> ObjectFrame:
     return replace(frame, center=center, span=(frame.span[0] - moved, frame.span[1] - moved), views=len(centres))
 
 
-def centred_with_neighbours(frame: ObjectFrame, model: ObjectModel, neighbours: list[ObjectModel]) -> ObjectFrame:
+def centred_with_neighbours(frame: ObjectFrame, model: ObjectModel, neighbours: list[ObjectFrame]) -> ObjectFrame:
     """On noisy views where o_t(g)-W sees the object whole (``model``, its frame ``frame``): its
     centre the mean of its own and those of ``neighbours`` (the frames the vote read, one and two
-    steps before it, where the object lay still) that see the object whole too, as the same kind
+    steps before it, where the object lay still, as fitted) that see the object whole too, as the same kind
     of outline (a rim, or not). Only the centre moves (the ends with it): the axes, symmetry,
     extents and points stay o_t(g)-W's, seen closest. The neighbours need not read the same
     symmetry (a near-square's noisy outline reads 90 or 180 deg from frame to frame, and its
     centre does not depend on that) nor be as large (a frame whose mask bled is the larger one)."""
     if not (model.robust and model.complete):
         return frame
-    centres = [frame.center]
-    for m in neighbours:
-        other = ObjectFrame.from_model(m) if m.complete else None
-        if other is not None and other.circle == frame.circle:
-            centres.append(other.center)
+    centres = [frame.center] + [f.center for f in neighbours if f.whole and f.circle == frame.circle]
     return frame if len(centres) == 1 else recentred(frame, centres)
 
 
@@ -177,14 +173,13 @@ def voted_frame(render: Callable[[int], object], frame: ObjectFrame, model: Obje
     of those see one pointing the same way (within 45 deg; its direction their handles' mean).
     ``frame`` itself (the same object) when fewer than three frames can vote or the vote agrees
     with it; a rim is never voted away."""
-    neighbours = [m for _, m in _views_back(render, steps, model, target_id, robot_ids, tcp, min_pixels,
-                                            min_agreement, stability)]
-    return vote(frame, neighbours)
+    return vote(frame, [ObjectFrame.from_model(m) for _, m in _views_back(render, steps, model, target_id, robot_ids,
+                                                                          tcp, min_pixels, min_agreement, stability)])
 
 
-def vote(frame: ObjectFrame, neighbours: list[ObjectModel]) -> ObjectFrame:
-    """:func:`voted_frame`'s vote of o_t(g)-W's ``frame`` and the models of the frames before it."""
-    frames = [frame] + [ObjectFrame.from_model(m) for m in neighbours]
+def vote(frame: ObjectFrame, neighbours: list[ObjectFrame]) -> ObjectFrame:
+    """:func:`voted_frame`'s vote of o_t(g)-W's ``frame`` and the frames fitted before it."""
+    frames = [frame] + neighbours
     rims = [f for f in frames if f.circle]
     if len(frames) < 3 or 2 * len(rims) <= len(frames):
         return frame
@@ -257,17 +252,15 @@ def look_back(render: Callable[[int], object], target_id: int, robot_ids: np.nda
     sees the object whole, the frames the vote read also pool its centre
     (:func:`centred_with_neighbours`)."""
     extra = extra or render
-    frame = ObjectFrame.from_model(model)
+    frame, neighbours = ObjectFrame.from_model(model), []
     if model.robust:  # the frames one and two steps before o_t(g)-W vote, and pool a whole view's centre
-        neighbours = [m for _, m in _views_back(extra, REPAIRED_VOTE_STEPS, model, target_id, robot_ids, tcp,
-                                                min_pixels, min_agreement, stability)]
+        neighbours = [ObjectFrame.from_model(m) for _, m in _views_back(extra, REPAIRED_VOTE_STEPS, model, target_id,
+                                                                         robot_ids, tcp, min_pixels, min_agreement, stability)]
         voted = vote(frame, neighbours)
         if voted is not frame:
             return voted, None
-        if model.complete:
-            return centred_with_neighbours(frame, model, neighbours), None
     if model.complete:
-        return frame, None
+        return centred_with_neighbours(frame, model, neighbours), None
     elongated = frame.period_deg == 180.0 and frame.polarity and not frame.circle
     others, used = [], None
     for k, wide in _views_back(render, steps, model, target_id, robot_ids, tcp, min_pixels, min_agreement, stability):

@@ -95,7 +95,7 @@ def test_a_noisy_view_that_sees_the_object_whole_takes_its_centre_from_its_neigh
     assert look_back(frames.get, TARGET, np.array([1]), np.eye(4), exact)[0].views == 1
     mug = _model(_shot(None, view=box_view(0.055, 0.055, 0.09, disc=True)))
     assert ObjectFrame.from_model(mug).circle
-    assert centred_with_neighbours(frame, model, [_model(frames[1]), mug]).views == 2
+    assert centred_with_neighbours(frame, model, [ObjectFrame.from_model(m) for m in (_model(frames[1]), mug)]).views == 2
 
 
 def test_a_noisy_second_look_follows_a_turn_a_fit_from_no_turn_stalls_on(monkeypatch):
