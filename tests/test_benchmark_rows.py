@@ -48,3 +48,15 @@ def test_rows_changed_pairs_two_rounds_and_finds_the_rows_a_reason_marks():
     same = subprocess.run([sys.executable, "benchmarks/rows_changed.py", "with-realistic", "--old", f"{new}/v1",
                            "--new", f"{new}/v1"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
     assert same.startswith("150 episodes paired, 0 differ")
+
+
+def test_known_size_reads_the_cited_rows_and_counts_the_rescaled_frames():
+    out = subprocess.run([sys.executable, "benchmarks/known_size.py", "--exact", "docs/results/realistic_sensing_round8/shapes",
+                          "--before", "docs/results/realistic_sensing_round9/b",
+                          "--after", "docs/results/realistic_sensing_round10/dev_a"],
+                         cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    row = next(line.split("|") for line in out.splitlines() if line.startswith("| SortShape-v2"))
+    episodes, rescaled, scale = int(row[2]), int(row[3]), float(row[4])
+    assert episodes > 20 and 0 < rescaled <= episodes and 1.0 < scale <= 1.5
+    agree = [int(v) for v in row[7].split("->")]
+    assert all(0 <= v <= episodes for v in agree)

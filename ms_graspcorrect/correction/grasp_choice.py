@@ -121,7 +121,8 @@ def _verdict(model, frame, prior, poses, half_span, sc, margin: float = 1.0, pri
 def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, prior: GraspPrior | None = None,
                  proposals=None, prefer_proposal: bool = False,
                  stability: StabilityConfig | None = None, config: ChoiceConfig | None = None,
-                 frame: ObjectFrame | None = None, base_yaw: float = 0.0, target: str | None = None) -> GraspChoice:
+                 frame: ObjectFrame | None = None, base_yaw: float = 0.0, target: str | None = None,
+                 known_size: bool = False) -> GraspChoice:
     """Keep the policy's grasp or pick the nearest stable one (see the module docstring).
 
     ``proposals``: a list of (source, (4, 4) pose[, intent]), or a callable
@@ -136,20 +137,25 @@ def choose_grasp(model: ObjectModel, policy_tcp: np.ndarray, half_span: float, p
     ``base_yaw``: the robot base's world yaw (rad): a correction's target keeps to the side of the
     object the task's grasps close on, where the prior knows one (:mod:`.grasp_prior`, ``side``).
     ``target``: the object's name; one the prior lists as having no axes of its own
-    (``GraspPrior.no_axes``) has its frame's axes taken as unknown, its yaw not judged."""
+    (``GraspPrior.no_axes``) has its frame's axes taken as unknown, its yaw not judged.
+    ``known_size`` (imperfect sensing): the policy's grasp is judged on an outline smaller than the
+    object's size in the prior (``GraspPrior.sizes``) taken at that size (:meth:`.GraspPrior.sized`),
+    the benefit of the doubt a shrunken outline owes it; a correction's targets are planned on the
+    outline as seen (inside what is seen)."""
     c, sc = config or ChoiceConfig(), stability or StabilityConfig()
     frame = frame if frame is not None else ObjectFrame.from_model(model)
     if prior is not None and target is not None and target in prior.no_axes:
         frame = replace(frame, axes_known=False)
+    judged = prior.sized(frame, target) if prior is not None and known_size else frame
     policy_tcp = np.asarray(policy_tcp, dtype=np.float64)
-    a, prior_ok, ok, p, best = _verdict(model, frame, prior, policy_tcp[None], half_span, sc, slack=c.fitness_margin,
+    a, prior_ok, ok, p, best = _verdict(model, judged, prior, policy_tcp[None], half_span, sc, slack=c.fitness_margin,
                                         base_yaw=base_yaw)
-    feats = {k: round(float(v[0]), 4) for k, v in grasp_features(frame, model, policy_tcp[None], base_yaw).items()}
+    feats = {k: round(float(v[0]), 4) for k, v in grasp_features(judged, model, policy_tcp[None], base_yaw).items()}
     policy = dict(a.summary(0), prior_ok=bool(prior_ok[0]), features=feats,
                   object=dict(extents_mm=(frame.extents * 1000).round(1).tolist(), period_deg=frame.period_deg,
                               polarity=frame.polarity, complete=model.complete, rim_fit=frame.circle,
                               whole_frame=frame.whole, ends=list(frame.ends), axes_known=frame.axes_known,
-                              views=frame.views))
+                              views=frame.views, size_scale=judged.scale))
     if np.isfinite(p[0]):
         policy.update(predicted_success=round(float(p[0]), 3), predicted_best=round(float(best[0]), 3))
     if ok[0]:

@@ -42,6 +42,8 @@ successes (its floors the bounds of last resort) and a **success model** on ever
 :meth:`GraspPrior.accepts` tells whether a grasp lies inside. Priors are small JSON files
 (``GraspPrior.save`` / ``load``); the package ships one per task in
 ``ms_graspcorrect/correction/priors/`` (``ms-graspcorrect-fit-prior`` made them, docs/hook.md).
+A prior also keeps the size of each object its demonstrations saw at one size (``sizes``): under
+imperfect sensing, the policy's grasp is judged on a shrunken outline at it (:meth:`GraspPrior.sized`).
 """
 
 from __future__ import annotations
@@ -49,13 +51,13 @@ from __future__ import annotations
 import json
 import math
 from collections import Counter
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from .object_frame import ObjectFrame
-from .prior_statistics import circular_median, folded_centre
+from .prior_statistics import circular_median, folded_centre, one_sizes
 from .stability import ObjectModel
 from .success_model import SuccessModel
 
@@ -86,6 +88,9 @@ SIDE_MARGIN_DEG = 20.0
 MIN_NO_AXES_VIEWS = 3
 #: The ends' tolerance (m from the end seen) is fitted from this many samples at least.
 MIN_END_SAMPLES = 5
+#: A noisy outline at most this many times smaller than the object's known size is taken at that
+#: size (:meth:`GraspPrior.sized`); one smaller still is not taken to be the object's.
+MAX_SIZE_SCALE = 1.5
 
 
 def bearing(offsets: np.ndarray, base_yaw: float = 0.0) -> np.ndarray:
@@ -155,6 +160,22 @@ class GraspPrior:
     #: (:attr:`.object_frame.ObjectFrame.axes_known`, a triangle's): their grasps' yaw is not
     #: judged, whatever a view of them says (a noisy triangle's outline can look square).
     no_axes: list = field(default_factory=list)
+    #: Objects' sizes (by name, mm): the median over the demonstrations' whole views of
+    #: :attr:`~.object_frame.ObjectFrame.size`, for objects seen at one size
+    #: (:func:`~.prior_statistics.one_sizes`). Read only under imperfect sensing (:meth:`sized`).
+    sizes: dict = field(default_factory=dict)
+
+    def sized(self, frame: ObjectFrame, target: str | None) -> ObjectFrame:
+        """``frame`` at the object's known size where a noisy mask left its outline smaller, so that
+        a grasp's offsets are over the object's half extents (a segmenter's boundary error takes 2 mm
+        off a 2 cm shape's side). Never smaller: an outline larger than the object has bled into a
+        neighbour, and is not judged more strictly for it. As it is on a view that does not measure
+        offsets, for an object of unknown size, or past :data:`MAX_SIZE_SCALE` (not its outline)."""
+        known = self.sizes.get(target) if target is not None else None
+        if not known or not frame.measurable or frame.size <= 0.0:
+            return frame
+        s = known / 1000.0 / frame.size
+        return replace(frame, scale=round(s, 4)) if 1.0 < s <= MAX_SIZE_SCALE else frame
 
     def target_aim(self) -> dict:
         """Where a correction's target aims, per feature: the success model's peak, else where
@@ -359,6 +380,9 @@ def fit_prior(samples: list[tuple[ObjectModel, np.ndarray]], task: str, source: 
             if reach < 90.0:
                 closes["side"], window["side"] = round(med, 2), round(reach, 2)
         closes["window"] = window
+    seen_at: dict[str, list[float]] = {}  # each object's size on the views that saw it whole
+    for i in (i for i in whole if names[i] is not None and complete[i]):
+        seen_at.setdefault(names[i], []).append(frames[i].size)
     kinds = dict(Counter(str(f.period_deg) for f in frames))
     notes = dict(symmetry_counts=kinds, complete_views=len(whole) if any(complete) else 0, polar_views=len(polar))
     if by_outcome:
@@ -369,4 +393,4 @@ def fit_prior(samples: list[tuple[ObjectModel, np.ndarray]], task: str, source: 
     return GraspPrior(task=task, yaw=yaw, yaw_period=period, across=stat(across, "across", not signed),
                       along=stat(along, "along", True), signed=signed, samples=len(samples), source=source,
                       tolerance_from="outcomes" if by_outcome else "spread", notes=notes, ends=ends, closes=closes,
-                      no_axes=no_axes)
+                      no_axes=no_axes, sizes=one_sizes(seen_at))

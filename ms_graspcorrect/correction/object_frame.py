@@ -64,6 +64,10 @@ class ObjectFrame:
     #: took it from (:func:`~.wide_view.voted_frame`), the views a pooled centre is the mean of
     #: (:func:`~.wide_view.pooled`); 1: one view's.
     views: int = 1
+    #: How much larger than its outline the object is known to be (its size in the task's
+    #: demonstrations over the outline's, on a noisy view whose mask lost its boundary:
+    #: :meth:`~.grasp_prior.GraspPrior.sized`); :meth:`half_extent` is the outline's times this.
+    scale: float = 1.0
 
     def from_ends(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(K,) distance (m) along the long axis from the dark end and from the bright end to
@@ -148,12 +152,18 @@ class ObjectFrame:
 
     def half_extent(self, direction: np.ndarray, model: ObjectModel | None = None) -> np.ndarray:
         """(K,) half the extent, along each unit xy ``direction`` (K, 2), of the points the frame
-        was fitted on (else ``model``'s; a fitted rim's radius for a ``circle`` frame)."""
+        was fitted on (else ``model``'s; a fitted rim's radius for a ``circle`` frame), times
+        :attr:`scale`."""
         if self.circle:
-            return np.full(len(direction), self.extents[0] / 2)
+            return np.full(len(direction), self.scale * self.extents[0] / 2)
         xy = self.points if self.points is not None else model.points[:, :2]
         proj = (xy - self.center) @ direction.T  # (N, K)
-        return np.maximum((proj.max(0) - proj.min(0)) / 2, 1e-3)
+        return self.scale * np.maximum((proj.max(0) - proj.min(0)) / 2, 1e-3)
+
+    @property
+    def size(self) -> float:
+        """The outline's size (m): the geometric mean of its extents (a rim's diameter)."""
+        return float(np.sqrt(max(self.extents[0], 0.0) * max(self.extents[1], 0.0)))
 
 
 def _rim_circle(model: ObjectModel, min_points: int = 20, band: float = 0.05, max_gap_deg: float = 25.0,

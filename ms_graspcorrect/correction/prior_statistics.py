@@ -1,5 +1,5 @@
-"""Robust statistics a grasp prior is fitted with: angles' median on a period, and the centre of
-absolute offsets (a folded normal's location)."""
+"""Robust statistics a grasp prior is fitted with: angles' median on a period, the centre of
+absolute offsets (a folded normal's location), and the sizes of objects seen at one size."""
 
 from __future__ import annotations
 
@@ -43,3 +43,15 @@ def folded_centre(v: np.ndarray, zero_below: float = 1.5) -> float:
         lo, hi = (mid, hi) if r(mid) < ratio else (lo, mid)
     theta = (lo + hi) / 2
     return float(theta * sqrt(m2 / (1 + theta * theta)))
+
+
+def one_sizes(sizes: dict[str, list[float]], min_views: int = 3, spread: float = 0.05) -> dict[str, float]:
+    """name -> median size (mm) of ``sizes`` (name -> sizes in m, one per view), for the objects
+    seen ``min_views`` times at least at one size: the views' robust spread (1.4826 MAD) at most
+    ``spread`` of their median (a task that draws a peg's length gives its pegs none)."""
+    out = {}
+    for name, v in sorted(sizes.items()):
+        med = float(np.median(v))
+        if len(v) >= min_views and 1.4826 * float(np.median(np.abs(np.subtract(v, med)))) <= spread * med:
+            out[name] = round(1000 * med, 1)
+    return out

@@ -10,7 +10,7 @@ from ms_graspcorrect.cli import fit_prior as cli
 from ms_graspcorrect.correction.grasp_prior import GraspPrior, ObjectFrame, grasp_features, packaged_prior, resolve_prior
 from ms_graspcorrect.correction.trajectory_grasps import trajectory_grasps
 from ms_graspcorrect.envs import make_env
-from ms_graspcorrect.tasks import TASK_IDS
+from ms_graspcorrect.tasks import TASK_IDS, V2_TASK_IDS
 from ms_graspcorrect.envs import STOCK_TASK_IDS
 
 
@@ -38,6 +38,9 @@ def test_fit_prior_from_recorded_maniskill_trajectories(tmp_path):
 def test_every_task_ships_a_prior_and_bad_specs_are_named(tmp_path):
     for task in TASK_IDS + STOCK_TASK_IDS:
         assert packaged_prior(task) is not None, task
+    for task in TASK_IDS + V2_TASK_IDS:  # the objects' sizes, read under imperfect sensing (GraspPrior.sized)
+        sizes = packaged_prior(task).sizes
+        assert sizes and all(10.0 <= v <= 100.0 for v in sizes.values()), (task, sizes)
     assert resolve_prior("auto", "NoSuchTask-v1") is None and resolve_prior(None, "PickCube-v1") is None
     try:
         resolve_prior(str(tmp_path / "missing.json"), "PickCube-v1")

@@ -3,12 +3,15 @@ policy's grasp kept when perception is too poor, exact sensing untouched, noise 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
 from ms_graspcorrect.baselines import GraspNoise, ScriptedExpert
 from ms_graspcorrect.cameras import CameraFrame
 from ms_graspcorrect.correction import CorrectionConfig, GraspCorrect
+from ms_graspcorrect.correction.grasp_prior import MAX_SIZE_SCALE, packaged_prior
 from ms_graspcorrect.perception_repair import PerceptionConfig, repair_frame, target_confidence
 from ms_graspcorrect.sensing import SensingConfig
 
@@ -177,6 +180,16 @@ def test_the_hook_under_realistic_sensing_records_its_confidence_and_pairs_its_n
     p = real[0]["perception"]
     assert 0.0 < p["confidence"] <= 1.0 and p["pixels"] > 0 and p["trusted"] == (p["confidence"] >= 0.6)
     assert again[0]["perception"] == p  # the same episode seed, the same noise
+    # The policy's grasp is judged at the block's known size where the noisy outline is smaller
+    # (GraspPrior.sized); exact sensing never rescales.
+    assert all(r["policy_grasp"]["object"]["size_scale"] == 1.0 for r in exact if r["policy_grasp"])
+    known = packaged_prior("StackBlocks-v1").sizes[real[0]["target"]]
+    for r in (r for r in real if r["policy_grasp"]):
+        ob = r["policy_grasp"]["object"]
+        ratio = known / math.sqrt(ob["extents_mm"][0] * ob["extents_mm"][1])
+        whole = ob["whole_frame"] or ob["rim_fit"]
+        want = ratio if whole and 1.0 < ratio <= MAX_SIZE_SCALE else 1.0
+        assert ob["size_scale"] == pytest.approx(want, rel=0.01), (ob, known)
 
 
 
