@@ -1,5 +1,5 @@
 """How a noisy outline judged at the object's known size (``GraspPrior.sized``, docs/sensing.md,
-item 8) reads the policy's grasp against the exact view's reading of the same episode.
+item 9) reads the policy's grasp against the exact view's reading of the same episode.
 
     python benchmarks/known_size.py --exact EXACT_ROWS ... --before ROWS ... --after ROWS ...
 

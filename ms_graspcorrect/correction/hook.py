@@ -293,9 +293,8 @@ class GraspCorrect(gym.Wrapper):
         else:
             t0 = time.perf_counter()
             proposals, prefer = route_candidates(self.route, self.detector, c, rec, lambda: self._proposal(rec, stages))
-            choice = choose_grasp(model, tcp, half_span, self.prior, proposals=proposals, prefer_proposal=prefer,
-                                  frame=whole, stability=c.stability, config=c.choice, base_yaw=base_yaw, target=rec.target,
-                                  known_size=not self.eyes.exact)
+            choice = choose_grasp(model, tcp, half_span, self.prior, proposals, prefer, frame=whole, stability=c.stability,
+                                  config=c.choice, base_yaw=base_yaw, target=rec.target, known_size=not self.eyes.exact)
             fallback = rec.reason if rec.detection_fallback and rec.reason else ""
             rec.policy_grasp, rec.chosen_grasp = choice.policy, choice.chosen or None
             rec.reason = choice.reason + (f"; {fallback}" if fallback else "")

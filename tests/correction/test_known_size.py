@@ -78,3 +78,16 @@ def test_a_prior_file_without_sizes_still_loads(tmp_path):
     path.write_text(json.dumps(data))
     loaded = GraspPrior.load(path)
     assert loaded.sizes == {} and loaded.along == prior.along
+
+
+def test_every_shipped_prior_with_sizes_only_ever_accepts_more_at_the_known_size():
+    """A reading scaled toward the object's middle stays inside a tolerance that takes the middle
+    in: true of every shipped prior that carries sizes (docs/hook.md, "Objects' sizes")."""
+    from ms_graspcorrect.correction.grasp_prior import PRIOR_DIR
+
+    with_sizes = [GraspPrior.load(p) for p in sorted(PRIOR_DIR.glob("*.json"))]
+    with_sizes = [p for p in with_sizes if p.sizes]
+    assert len(with_sizes) >= 10
+    for prior in with_sizes:
+        for med, tol in (prior.across, (abs(prior.across[0]), prior.across[1]), prior.along):  # signed or folded
+            assert med - tol <= 0.0 <= med + tol, (prior.task, med, tol)
