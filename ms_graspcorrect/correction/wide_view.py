@@ -173,8 +173,16 @@ def voted_frame(render: Callable[[int], object], frame: ObjectFrame, model: Obje
     of those see one pointing the same way (within 45 deg; its direction their handles' mean).
     ``frame`` itself (the same object) when fewer than three frames can vote or the vote agrees
     with it; a rim is never voted away."""
-    return vote(frame, [ObjectFrame.from_model(m) for _, m in _views_back(render, steps, model, target_id, robot_ids,
-                                                                          tcp, min_pixels, min_agreement, stability)])
+    return vote(frame, neighbour_frames(render, model, target_id, robot_ids, tcp, min_pixels, min_agreement, stability, steps))
+
+
+def neighbour_frames(render: Callable[[int], object], model: ObjectModel, target_id: int, robot_ids: np.ndarray,
+                     tcp: np.ndarray, min_pixels: int = 12, min_agreement: float = 0.9, stability=None,
+                     steps=REPAIRED_VOTE_STEPS) -> list[ObjectFrame]:
+    """The frames ``steps`` before o_t(g)-W (``model``) that see the object where it was, as
+    fitted: what :func:`vote` and :func:`centred_with_neighbours` read."""
+    return [ObjectFrame.from_model(m) for _, m in _views_back(render, steps, model, target_id, robot_ids, tcp,
+                                                              min_pixels, min_agreement, stability)]
 
 
 def vote(frame: ObjectFrame, neighbours: list[ObjectFrame]) -> ObjectFrame:
@@ -254,8 +262,7 @@ def look_back(render: Callable[[int], object], target_id: int, robot_ids: np.nda
     extra = extra or render
     frame, neighbours = ObjectFrame.from_model(model), []
     if model.robust:  # the frames one and two steps before o_t(g)-W vote, and pool a whole view's centre
-        neighbours = [ObjectFrame.from_model(m) for _, m in _views_back(extra, REPAIRED_VOTE_STEPS, model, target_id,
-                                                                         robot_ids, tcp, min_pixels, min_agreement, stability)]
+        neighbours = neighbour_frames(extra, model, target_id, robot_ids, tcp, min_pixels, min_agreement, stability)
         voted = vote(frame, neighbours)
         if voted is not frame:
             return voted, None
