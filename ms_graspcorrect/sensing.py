@@ -239,19 +239,22 @@ class Sensor:
         """Start episode ``seed`` (an integer >= 0): its noise no longer depends on earlier calls."""
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError(f"Sensor.reset seed must be an integer >= 0; got {seed!r}")
-        self._episode, self._calls, self._aside = int(seed), 0, 0
+        self._episode, self._calls, self._side = int(seed), 0, {1: 0, 2: 0}
 
-    def see(self, frame: CameraFrame, aside: bool = False) -> CameraFrame:
+    def see(self, frame: CameraFrame, aside: bool = False, again: bool = False) -> CameraFrame:
         """``frame`` as the modelled camera and segmenter give it (a new frame; ``frame`` itself in
         ``"exact"`` mode). The robot's pixels keep their exact id and depth. ``aside``: from a
         stream of its own (seeded by the episode, the main calls so far and its own count), so that
-        extra looks leave the noise of every later main call as it was."""
+        extra looks leave the noise of every later main call as it was. ``again``: the same from a
+        second side stream (the camera's next frame at the grasp moment, as the hook's eyes take
+        it), which leaves the first side stream's noise as it was too."""
         c = self.config
         if c.mode == "exact":
             return frame
-        if aside:
-            rng = np.random.default_rng([c.seed, self._episode, self._calls, 1, self._aside])
-            self._aside += 1
+        if aside or again:
+            stream = 2 if again else 1
+            rng = np.random.default_rng([c.seed, self._episode, self._calls, stream, self._side[stream]])
+            self._side[stream] += 1
         else:
             rng = np.random.default_rng([c.seed, self._episode, self._calls])
             self._calls += 1

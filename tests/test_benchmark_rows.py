@@ -60,3 +60,15 @@ def test_known_size_reads_the_cited_rows_and_counts_the_rescaled_frames():
     assert episodes > 20 and 0 < rescaled <= episodes and 1.0 < scale <= 1.5
     agree = [int(v) for v in row[7].split("->")]
     assert all(0 <= v <= episodes for v in agree)
+
+
+def test_verdict_features_pairs_the_cited_rows_and_lists_the_changed_verdicts():
+    r10 = "docs/results/realistic_sensing_round10/"
+    rows = [r10 + f for f in ("set9_a", "set9_b", "set9_a_stock", "set9_b_stock")]
+    out = subprocess.run([sys.executable, "benchmarks/verdict_features.py", "--exact", *rows, "--realistic", *rows,
+                          "--without", *rows], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    assert 100 < int(out.split()[0]) <= 140  # grasps judged at the same step, of 140 episodes
+    row = next(line.split("|") for line in out.splitlines() if line.startswith("| StackCube-v1"))
+    median = float(row[3].split()[0])  # the overlap read on noisy depth: the top's highest points rise
+    assert 0.0 < median < 2.0
+    assert "- PickCube-v1 9001: too-shallow" in out and "; 0 / 1 / 0" in out

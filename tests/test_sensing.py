@@ -190,6 +190,17 @@ def test_a_look_aside_leaves_the_noise_of_later_frames_as_it_was(scene):
     assert (fa.depth == fb.depth).all() and (fa.segmentation == fb.segmentation).all()
 
 
+def test_a_look_again_leaves_both_other_streams_as_they_were(scene):
+    frame = scene["frame"]
+    a, b = sensor(scene, seed=3), sensor(scene, seed=3)
+    a.see(frame), b.see(frame)
+    again = b.see(frame, again=True)  # the camera's next frame at the grasp moment: a stream of its own
+    aside_a, aside_b = a.see(frame, aside=True), b.see(frame, aside=True)
+    assert (aside_a.depth == aside_b.depth).all() and (again.depth != aside_b.depth).mean() > 0.5
+    assert (b.see(frame, again=True).depth != again.depth).mean() > 0.5
+    assert (a.see(frame).depth == b.see(frame).depth).all()
+
+
 @pytest.mark.parametrize("field, value", [("mode", "noisy"), ("baseline_m", 0.0), ("subpixel", -0.1),
                                           ("edge_dropout", 1.5), ("bleed_px", 1.5), ("seed", -1), ("shadow", "yes"),
                                           ("holes", float("nan")), ("max_depth_m", 0.02), ("dark_below", 0.99)])

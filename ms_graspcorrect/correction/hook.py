@@ -183,11 +183,11 @@ class GraspCorrect(gym.Wrapper):
             warnings.warn(f"non-finite action for env(s) {np.nonzero(~finite)[0].tolist()}: passed on uncorrected", stacklevel=2)
         closing = self.trigger.closing_open_jaws(self.env, a) & armed & finite
         if closing.any():
-            frame = self.eyes.see(capture(self.env, [HAND_CAMERA])[HAND_CAMERA])
+            frame = self.eyes.see(shot := capture(self.env, [HAND_CAMERA])[HAND_CAMERA])
             for b in np.nonzero(closing)[0]:
-                between = self.trigger.between_jaws(self.env, frame, int(b))
+                seen, between = self.eyes.between_jaws(self.trigger, self.env, shot, frame, int(b))
                 if between:
-                    events.append(self._start(int(b), a, frame[int(b)], between))
+                    events.append(self._start(int(b), a, seen[int(b)], between))
                     self._count[b] += 1
                     self._released[b] = False
         if self.correcting.any():

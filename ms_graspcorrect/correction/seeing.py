@@ -28,6 +28,7 @@ class HookEyes:
         self.repairs = perception.active(sensing.mode)
         self._sensor: Sensor | None = None
         self._keep, self._ground = (), ()
+        self.looks: dict[int, int] = {}  # env -> frames the last grasp moment took (:meth:`between_jaws`)
 
     @property
     def exact(self) -> bool:
@@ -47,15 +48,33 @@ class HookEyes:
         seed = seed[0] if isinstance(seed, (list, tuple)) and len(seed) == 1 else seed
         self._sensor.reset(int(seed) if isinstance(seed, int) and seed >= 0 else episode)
 
-    def see(self, frame: CameraFrame | None, aside: bool = False) -> CameraFrame | None:
+    def see(self, frame: CameraFrame | None, aside: bool = False, again: bool = False) -> CameraFrame | None:
         """``frame`` as the hook sees it (``frame`` itself when exact; ``None`` stays ``None``);
-        ``aside``: its noise from the sensor's side stream (:meth:`~ms_graspcorrect.sensing.Sensor.see`)."""
+        ``aside``, ``again``: its noise from one of the sensor's side streams
+        (:meth:`~ms_graspcorrect.sensing.Sensor.see`)."""
         if frame is None or self.exact:
             return frame
         if self._sensor is None:
             raise RuntimeError("HookEyes.see before reset: the sensor is seeded per episode")
-        frame = self._sensor.see(frame, aside=aside)
+        frame = self._sensor.see(frame, aside=aside, again=again)
         return repair_frame(frame, self._keep, self.perception, self._ground) if self.repairs else frame
+
+    def between_jaws(self, trigger, env, shot: CameraFrame, seen: CameraFrame, b: int) -> tuple[CameraFrame, dict]:
+        """(the grasp frame as seen, movable id -> pixels between env ``b``'s jaws on it):
+        ``trigger``'s :meth:`~.trigger.GraspTrigger.between_jaws` on ``seen`` (``shot`` as this
+        camera saw it). Under imperfect sensing, where the segmenter shows nothing between the jaws,
+        on up to ``perception.retries`` of the camera's next frames at the same pose (``shot``
+        through the sensor's ``again`` stream): a text-prompted segmenter misses a whole object on
+        a frame now and then, and the jaws would close before the next step's frame (on InsertPeg-v2
+        seed 9004 they pass the trigger's ``open_above`` within one step, and no correction ever
+        started). How many frames it took is in ``looks[b]`` (the record's
+        ``perception.trigger_looks``)."""
+        between = trigger.between_jaws(env, seen, b)
+        self.looks[b] = 1
+        while not between and self.sensing.mode != "exact" and self.looks[b] <= self.perception.retries:
+            seen, self.looks[b] = self.see(shot, again=True), self.looks[b] + 1
+            between = trigger.between_jaws(env, seen, b)
+        return seen, between
 
     def pre_grasp(self, env, snapshots, twin, b: int, shadow: bool, target_id: int) -> tuple[int, tuple, dict | None]:
         """(steps back, (frame, tcp, how it was rendered), confidence) of o_t(g)-W as seen, or of the
@@ -65,6 +84,8 @@ class HookEyes:
         shots = (pre_grasp_frame(env, snapshots, twin, b, shadow, snapshots.steps_back(w + k))
                  for k in range(self.perception.retries + 1) if snapshots.steps_back(w + k) is not None)
         k, shot, conf = self.first_trusted(shots, target_id)
+        if conf is not None:
+            conf["trigger_looks"] = self.looks.get(b, 1)
         return w + k, shot, conf
 
     def second_view_keeps(self, env, snapshots, twin, b: int, shadow: bool, rec, gate) -> bool:

@@ -68,7 +68,8 @@ def run_episode(env, hook: GraspCorrect | None, policy, seed: int, max_steps: in
         r = final[-1]
         row.update(outcome=r["outcome"], reason=r["reason"], shift_mm=r["shift_mm"], turn_deg=r["turn_deg"],
                    step=r["step"], seconds=r["seconds"], vlm_calls=r["vlm_calls"],
-                   policy_grasp=r.get("policy_grasp"), chosen_grasp=r.get("chosen_grasp"), look_again=r.get("look_again"))
+                   policy_grasp=r.get("policy_grasp"), chosen_grasp=r.get("chosen_grasp"), look_again=r.get("look_again"),
+                   perception=r.get("perception"))  # under imperfect sensing: the confidence the gate read
         if r.get("detection_backend"):
             row.update(detection_backend=r["detection_backend"], detection_fallback=r.get("detection_fallback"),
                        vlm_errors=r.get("vlm_errors"))

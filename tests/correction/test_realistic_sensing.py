@@ -179,6 +179,7 @@ def test_the_hook_under_realistic_sensing_records_its_confidence_and_pairs_its_n
     assert all(r["perception"] is None for r in exact)  # exact frames: nothing repaired, nothing measured
     p = real[0]["perception"]
     assert 0.0 < p["confidence"] <= 1.0 and p["pixels"] > 0 and p["trusted"] == (p["confidence"] >= 0.6)
+    assert 1 <= p["trigger_looks"] <= 1 + PerceptionConfig().retries  # frames the grasp moment took (HookEyes.between_jaws)
     assert again[0]["perception"] == p  # the same episode seed, the same noise
     # The policy's grasp is judged at the block's known size where the noisy outline is smaller
     # (GraspPrior.sized); exact sensing never rescales.
