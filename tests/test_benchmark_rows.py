@@ -72,3 +72,32 @@ def test_verdict_features_pairs_the_cited_rows_and_lists_the_changed_verdicts():
     median = float(row[3].split()[0])  # the overlap read on noisy depth: the top's highest points rise
     assert 0.0 < median < 2.0
     assert "- PickCube-v1 9001: too-shallow" in out and "; 0 / 1 / 0" in out
+
+
+def test_the_eleventh_rounds_changed_rows_are_the_ones_whose_grasp_moment_was_looked_at_again():
+    """docs/results.md, eleventh round: of the realistic rows rerun, those that differ from the
+    tenth round's are episodes whose grasp moment took more than one frame, and every row that
+    records taking more than one frame differs (the only way the change can alter an episode)."""
+    import json
+
+    r10, r11 = ROOT / "docs/results/realistic_sensing_round10", ROOT / "docs/results/realistic_sensing_round11"
+    fields = ("success", "first_success_step", "outcome", "reason", "step", "shift_mm", "turn_deg", "chosen_grasp",
+              "look_again", "grasps")
+
+    def rows(folders):
+        out = {}
+        for f in folders:
+            for line in (f / "episodes.jsonl").read_text().splitlines():
+                r = json.loads(line)
+                if r["condition"] == "with-realistic":
+                    out[(r["task"], r["seed"])] = r
+        return out
+
+    old = rows([r10 / f for f in ("set9_a", "set9_b", "set9_a_stock", "set9_b_stock", "heldout_a", "heldout_b")])
+    new = rows([r11 / f for f in ("set9_a", "set9_b", "set9_a_stock", "set9_b_stock")] + sorted((r11 / "heldout").iterdir()))
+    assert len(set(old) & set(new)) == 340  # seed set 9's 140 and the Table 1 tasks' 200 on seed sets 3-4
+    changed = {k for k in set(old) & set(new) if any(old[k].get(f) != new[k].get(f) for f in fields)}
+    looked = {k for k, r in new.items() if (r.get("perception") or {}).get("trigger_looks", 1) > 1}
+    recorded = {k for k, r in new.items() if r.get("perception") is not None}
+    assert looked and looked <= changed and changed & recorded == looked
+    assert {k for k in changed - recorded} <= {(t, 9004) for t, _ in changed}  # rows that record nothing: 9004's
