@@ -63,7 +63,8 @@ class PerceptionConfig:
             without depth (and out of the mask).
         min_confidence: below this target confidence on o_t(g)-W the hook looks at earlier
             frames, and keeps the policy's grasp when none reaches it.
-        retries: how many earlier frames it looks at.
+        retries: how many earlier frames it looks at; also how many more looks a grasp moment
+            whose frame shows nothing between the jaws gets (:meth:`~ms_graspcorrect.correction.seeing.HookEyes.between_jaws`).
         second_view: what a second view before a correction does where it keeps the policy's
             grasp (:meth:`~ms_graspcorrect.correction.seeing.HookEyes.second_view_keeps`):
             ``record`` (default: its verdict goes in the record, the correction goes ahead) or

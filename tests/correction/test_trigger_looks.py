@@ -89,3 +89,36 @@ def test_an_episodes_row_carries_what_the_camera_saw(state_env):
     assert "step" in rows["exact"] and rows["exact"]["perception"] is None
     p = rows["realistic"]["perception"]
     assert 0.0 < p["confidence"] <= 1.0 and p["trigger_looks"] >= 1 and p["trusted"] == (p["confidence"] >= 0.6)
+
+
+def _first_record(env, config, seed: int) -> dict:
+    """The hook's first record of StackCube-v1 episode ``seed`` under the clean expert."""
+    from ms_graspcorrect.correction import GraspCorrect
+
+    hooked, expert = GraspCorrect(env, config), ScriptedExpert(env)
+    hooked.reset(seed=seed)
+    expert.reset(seed)
+    try:
+        for _ in range(expert.horizon):
+            _, _, _, _, info = hooked.step(expert.act())
+            if info.get("graspcorrect"):
+                return info["graspcorrect"][0]
+    finally:
+        hooked.release()
+    raise AssertionError("the hook never triggered")
+
+
+def test_the_hook_judges_the_look_that_found_the_object(state_env):
+    """Seed 11 with a segmenter that misses an object on every other frame: the closing frame
+    misses the cube and a further look finds it, so the hook triggers at the exact hook's step and
+    hands that look on as o_t(g): the grasp-frame gate keeps the stable grasp on it (on the frame
+    that missed the cube it finds nothing to judge, and the hook goes on to o_t(g)-W)."""
+    from ms_graspcorrect.correction import CorrectionConfig
+
+    env = state_env("StackCube-v1")
+    coin = replace(REALISTIC, miss_prob=0.5)
+    exact = _first_record(env, CorrectionConfig(compose_goal=False), 11)
+    looked = _first_record(env, CorrectionConfig(compose_goal=False, sensing=coin), 11)
+    assert looked["perception"]["trigger_looks"] > 1 and looked["step"] == exact["step"]
+    gated = _first_record(env, CorrectionConfig(compose_goal=False, sensing=coin, keep_from_grasp_frame=True), 11)
+    assert gated["step"] == exact["step"] and gated["reason"] == "policy-grasp-stable (at the grasp frame)", gated["reason"]
