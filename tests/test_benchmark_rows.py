@@ -100,4 +100,4 @@ def test_the_eleventh_rounds_changed_rows_are_the_ones_whose_grasp_moment_was_lo
     looked = {k for k, r in new.items() if (r.get("perception") or {}).get("trigger_looks", 1) > 1}
     recorded = {k for k, r in new.items() if r.get("perception") is not None}
     assert looked and looked <= changed and changed & recorded == looked
-    assert {k for k in changed - recorded} <= {(t, 9004) for t, _ in changed}  # rows that record nothing: 9004's
+    assert all(seed == 9004 for _, seed in changed - recorded)  # rows that record nothing: 9004's
