@@ -47,6 +47,8 @@ import numpy as np
 
 from ms_graspcorrect.detection.geometry import ObjectView
 
+from .noisy_layer import layer_above
+
 REASONS = ("nothing-between-jaws", "jaw-on-object", "too-wide", "not-antipodal", "patch-off-object", "too-shallow",
            "off-centre-torque")
 
@@ -135,15 +137,15 @@ class ObjectModel:
     def from_view(cls, view: ObjectView, occluder: np.ndarray | None = None, layer_z: float = 0.005,
                   max_interior: int = 200, face_radius: float = 0.006) -> ObjectModel:
         """The object's *layer* the jaws can reach: its mask's pixels whose 3D point lies above
-        ``layer_z`` (the fingertips' height; below it, edge pixels mixed with the support and
-        a cup's inner bottom drop out). The layer's boundary pixels, at full resolution, decide
-        where the jaws touch (a cup's inner rim is one of them); up to ``max_interior`` of its
-        other pixels give the height. Each boundary point's outline direction is the principal
-        axis of the boundary points within ``face_radius`` of it (seen along the vertical); where
-        the two axes are of similar size the outline turns there (a corner). ``occluder``:
-        (H, W) bool pixels of what may hide the object (the robot's links); a mask touching them
-        (in front of the object) or the image's border is incomplete, and its extents say
-        nothing of the object's."""
+        ``layer_z`` (the fingertips' height; below it, edge pixels mixed with the support and a cup's
+        inner bottom drop out; on a repaired view :func:`.noisy_layer.layer_above`). The layer's
+        boundary pixels, at full resolution, decide where the jaws touch (a cup's inner rim is one of
+        them); up to ``max_interior`` of its other pixels give the height. Each boundary point's outline
+        direction is the principal axis of the boundary points within ``face_radius`` of it (seen along
+        the vertical); where the two axes are of similar size the outline turns there (a corner).
+        ``occluder``: (H, W) bool pixels of what may hide the object (the robot's links); a mask
+        touching them (in front of the object) or the image's border is incomplete, and its extents
+        say nothing of the object's."""
         import cv2
 
         mask = view.mask & (view.depth > 0)
@@ -153,7 +155,10 @@ class ObjectModel:
         pts_all = view.backproject(np.stack([xs, ys], -1).astype(np.float64), view.depth[ys, xs])
         centroid = pts_all.mean(0)
         layer = np.zeros_like(mask)
-        layer[ys, xs] = pts_all[:, 2] >= layer_z
+        if view.repaired:  # from the surface near the fingertips, not each pixel's noise (:mod:`.noisy_layer`)
+            layer = layer_above(view, mask, ys, xs, pts_all[:, 2], layer_z)
+        else:
+            layer[ys, xs] = pts_all[:, 2] >= layer_z
         if not layer.any():
             layer = mask
         l8 = layer.astype(np.uint8)

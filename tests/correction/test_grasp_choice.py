@@ -68,6 +68,44 @@ def test_too_shallow_and_too_wide_grasps_are_unstable():
     assert narrow_jaws.reason[0] == "too-wide"
 
 
+@pytest.mark.parametrize("gap_mm", [1.5, 0.7, -1.5])
+def test_a_noisy_face_near_the_fingertips_is_placed_by_its_surface_on_a_repaired_view(gap_mm):
+    """The fingertips ``gap_mm`` above a 4 cm cube's top (negative: under it). Exactly, the model
+    is the whole mask either way (above: no layer, the whole mask; under: the top face is the
+    layer, which is all the mask this view has). With 1 mm of depth noise per pixel, or five
+    pixels lifted 3 mm (within the 3 mm band: placed by the surface around them) or 5 mm (past it:
+    specks under 16 px), the per-pixel layer is a part of the face (PegInsertionSide-v1 seeds 4002
+    and 2007: every grasp on it had nothing between its jaws); on a repaired view
+    (:mod:`.noisy_layer`) the model is the whole mask again. Not at 0.7 mm under: the median's
+    own noise (about a quarter of the pixels') still drops a few pixels out of the layer there,
+    and holes in a layer are not closed (specks above an unseen face are dropped)."""
+    from dataclasses import replace
+
+    view = box_view(**CUBE)
+    layer_z = 0.04 + gap_mm / 1000
+    whole = ObjectModel.from_view(view, layer_z=layer_z)
+    ys, xs = np.nonzero(view.mask)
+    at = np.linspace(0, len(ys) - 1, 7).astype(int)[1:-1]  # five pixels spread over the top
+    grasp = top_down_tcp(0.0, 0.0, layer_z + 0.0095, 90)[None]  # fingertips a pad half-length under the TCP
+    noisy = np.where(view.mask, view.depth + np.random.default_rng(0).normal(0.0, 0.001, view.depth.shape), view.depth)
+    seen = [noisy]
+    if gap_mm > 0:  # lifted specks stand out only above an unseen face
+        for lift in (0.003, 0.005):
+            lifted = view.depth.copy()
+            lifted[ys[at], xs[at]] -= lift  # nearer the camera
+            seen.append(lifted)
+            per_pixel = ObjectModel.from_view(replace(view, depth=lifted), layer_z=layer_z)
+            assert len(per_pixel.points) == 5 and assess(per_pixel, grasp, half_span=0.04).reason[0] == "nothing-between-jaws"
+    for depth in seen:
+        d = depth.astype(np.float32)
+        per_pixel = ObjectModel.from_view(replace(view, depth=d), layer_z=layer_z)  # specks, or a face full of holes
+        assert (len(per_pixel.points), per_pixel.edge.sum()) != (len(whole.points), whole.edge.sum())
+        repaired = ObjectModel.from_view(replace(view, depth=d, repaired=True), layer_z=layer_z)
+        assert len(repaired.points) == len(whole.points) and repaired.edge.sum() == whole.edge.sum()
+        assert np.ptp(repaired.points[:, 0]) == pytest.approx(0.04, abs=0.003)
+        assert assess(repaired, grasp, half_span=0.04).reason[0] != "nothing-between-jaws"
+
+
 def test_a_flying_point_above_a_repaired_top_face_does_not_deepen_a_shallow_grasp():
     """The pads overlap a cube's top 5.5 mm (too shallow); one pixel under them reads 1.5 mm
     higher (a stereo camera's noise). On the exact view that pixel is the top, and the grasp
