@@ -3,7 +3,8 @@ task and seed, compared field by field (timings and the run's id left out).
 
     python benchmarks/rows_changed.py with-realistic --old OLD_ROWS ... --new NEW_ROWS ...
 
-Each ROWS is an episodes.jsonl file or a folder holding one. ``--fields`` compares those fields
+Each ROWS is an episodes.jsonl file or a folder holding one (a folder that holds none, such as a
+round's root of per-task folders, is an error: pass ``ROOT/*/*``). ``--fields`` compares those fields
 only (e.g. ``success outcome reason step shift_mm turn_deg``, where a round added fields to the
 records). Prints how many episodes pair, how many differ, their transitions (old -> new) and, with ``--mentioning TEXT``, how many of the old
 rows mention TEXT (e.g. a reason the change removes) and whether those are the ones that differ.

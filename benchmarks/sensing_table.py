@@ -35,7 +35,10 @@ def _rows(paths: list[str]) -> list[dict]:
     seen, out = set(), []
     for p in paths:
         p = Path(p)
-        for r in read_results(p / "episodes.jsonl" if p.is_dir() else p):
+        f = p / "episodes.jsonl" if p.is_dir() else p
+        if not f.is_file():  # a root of per-task folders, or a typo: silently empty, it paired nothing
+            raise SystemExit(f"{p}: no episodes.jsonl there (pass the folders that hold one, e.g. {p}/*/*)")
+        for r in read_results(f):
             key = (r["task"], r["policy"], r["condition"], r["seed_set"], r["episode"])
             if key not in seen:
                 seen.add(key)

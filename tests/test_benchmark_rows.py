@@ -50,6 +50,16 @@ def test_rows_changed_pairs_two_rounds_and_finds_the_rows_a_reason_marks():
     assert same.startswith("150 episodes paired, 0 differ")
 
 
+def test_a_folder_without_rows_is_an_error_not_an_empty_pairing():
+    """A round's root folder holds its rows one level down (``round12/dev/InsertPeg-v2``): read as
+    rows it paired nothing, silently ("0 episodes paired"). Now it is an error naming the folder."""
+    out = subprocess.run([sys.executable, "benchmarks/rows_changed.py", "with-realistic",
+                          "--old", "docs/results/realistic_sensing_round11", "--new", "docs/results/realistic_sensing_round12"],
+                         cwd=ROOT, capture_output=True, text=True)
+    assert out.returncode != 0 and "realistic_sensing_round11: no episodes.jsonl there" in out.stderr
+    assert "episodes paired" not in out.stdout
+
+
 def test_known_size_reads_the_cited_rows_and_counts_the_rescaled_frames():
     out = subprocess.run([sys.executable, "benchmarks/known_size.py", "--exact", "docs/results/realistic_sensing_round8/shapes",
                           "--before", "docs/results/realistic_sensing_round9/b",
