@@ -3,9 +3,9 @@
 The stability model scores a grasp on the object's *layer*: its mask's pixels above the
 fingertips (:meth:`.stability.ObjectModel.from_view`), and where there are none (the fingertips
 above the object's top) on the whole mask. With a depth camera's noise (1.35 mm on the table at
-the hand camera's 0.14 m, docs/sensing.md, and more further off) a face within a millimetre or two of the fingertips
-is above them at some pixels and below at others, and per pixel the layer becomes a scatter of
-specks or a random patch of the face:
+the hand camera's 0.14 m, docs/sensing.md, and more further off) a face within a millimetre or
+two of the fingertips is above them at some pixels and below at others, and per pixel the layer
+becomes a scatter of specks or a random patch of the face:
 
 - PegInsertionSide-v1 seed 4002: the peg's top 1.4 mm under the fingertips; 13 lifted pixels
   were the whole model, and every grasp had nothing between its jaws (the exact view's model is
@@ -56,9 +56,8 @@ def surface_depth(depth: np.ndarray, mask: np.ndarray, ys: np.ndarray, xs: np.nd
 def layer_above(view: ObjectView, mask: np.ndarray, ys: np.ndarray, xs: np.ndarray, z: np.ndarray, layer_z: float,
                 band: float = LAYER_BAND, window: int = LAYER_WINDOW, min_piece: int = LAYER_MIN_PIECE) -> np.ndarray:
     """(H, W) bool: the pixels (``ys``, ``xs``: ``mask``'s with depth, their heights ``z``) of a
-    repaired ``view`` that lie above
-    ``layer_z``, those within ``band`` of it by the surface around them, in pieces of at least
-    ``min_piece`` pixels; may be empty."""
+    repaired ``view`` that lie above ``layer_z``, those within ``band`` of it by the surface around
+    them, in pieces of at least ``min_piece`` pixels; may be empty."""
     near = np.abs(z - layer_z) <= band
     z = z.copy()
     if near.any():
@@ -66,5 +65,5 @@ def layer_above(view: ObjectView, mask: np.ndarray, ys: np.ndarray, xs: np.ndarr
         z[near] = view.backproject(np.stack([xs[near], ys[near]], -1).astype(np.float64), d)[:, 2]
     above = np.zeros(mask.shape, bool)
     above[ys, xs] = z >= layer_z
-    n, piece, stats, _ = cv2.connectedComponentsWithStats(above.astype(np.uint8), connectivity=8)
+    _, piece, stats, _ = cv2.connectedComponentsWithStats(above.astype(np.uint8), connectivity=8)
     return np.isin(piece, 1 + np.flatnonzero(stats[1:, cv2.CC_STAT_AREA] >= min_piece))

@@ -154,10 +154,10 @@ class ObjectModel:
         ys, xs = np.nonzero(mask)
         pts_all = view.backproject(np.stack([xs, ys], -1).astype(np.float64), view.depth[ys, xs])
         centroid = pts_all.mean(0)
-        layer = np.zeros_like(mask)
         if view.repaired:  # from the surface near the fingertips, not each pixel's noise (:mod:`.noisy_layer`)
             layer = layer_above(view, mask, ys, xs, pts_all[:, 2], layer_z)
         else:
+            layer = np.zeros_like(mask)
             layer[ys, xs] = pts_all[:, 2] >= layer_z
         if not layer.any():
             layer = mask
