@@ -4,6 +4,7 @@ the hook, the share of the exact gain kept under realistic sensing, and whether 
 issue 30's bar (:data:`BAR_GAIN`).
 
     python benchmarks/sensing_table.py REALISTIC_ROWS EXACT_ROWS [EXACT_ROWS ...] [--oracle-rows ROWS ...] [--seed-sets N ...]
+        [--second-draw ROWS ...]
 
 REALISTIC_ROWS: episodes.jsonl files (or folders holding one) with condition ``with-realistic``;
 EXACT_ROWS: those with ``without`` and ``with`` for the same tasks, policies and seeds (and
@@ -12,6 +13,10 @@ EXACT_ROWS: those with ``without`` and ``with`` for the same tasks, policies and
 whose oracle re-grasps at the reference grasp just the same). The folders may be given in any
 split (each row is placed by its condition); where two hold a row of the same episode and
 condition, the one listed first is read. ``--seed-sets``: only the rows of those seed sets.
+``--second-draw``: ``with-realistic`` rows of the same episodes under a second draw of the sensor's
+noise (``--hook.sensing.seed 1``); a second table then gives each draw's realistic success, losses
+and share of the exact gain, and the bar judged on both draws together (twice the episodes: a
+task moves by up to 10 points from one draw to the next, docs/results.md).
 """
 
 from __future__ import annotations
@@ -93,11 +98,55 @@ def table(realistic: list[dict], exact: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _paired(cond: dict, realistic: str) -> tuple[int, int, int, int]:
+    """(episodes, successes without, gain with exact sensing, with realistic) and the realistic
+    condition's successes lost, over the episodes ``cond`` holds under all three conditions."""
+    keys = sorted(set(cond[realistic]) & set(cond["without"]) & set(cond["with"]))
+    w = sum(cond["without"][k]["success"] for k in keys)
+    gain_e = sum(cond["with"][k]["success"] for k in keys) - w
+    gain_r = sum(cond[realistic][k]["success"] for k in keys) - w
+    lost = sum(cond["without"][k]["success"] and not cond[realistic][k]["success"] for k in keys)
+    return len(keys), gain_e, gain_r, lost
+
+
+def draws_table(first: list[dict], second: list[dict], exact: list[dict]) -> str:
+    """Per task, the realistic rows of two sensing-noise draws against the same exact rows: each
+    draw's success, losses (S->F against without) and share of the exact gain, and the bar over
+    both draws' episodes together (at most one loss in 30, at least :data:`BAR_GAIN` of the gain)."""
+    by = defaultdict(dict)
+    for r in exact:
+        by[(r["task"], r["policy"])].setdefault(r["condition"], {})[(r["seed_set"], r["episode"])] = r
+    for name, rows in (("draw 0", first), ("draw 1", second)):
+        for r in rows:
+            by[(r["task"], r["policy"])].setdefault(name, {})[(r["seed_set"], r["episode"])] = r
+    lines = ["| task | policy | n per draw | with, exact | realistic, draw 0 / draw 1 | lost, draw 0 / draw 1 | "
+             "gain kept, draw 0 / draw 1 | gain kept, both | lost, both | issue 30's bar, both draws |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    met_all = tasks = 0
+    for (task, policy), cond in sorted(by.items()):
+        if not {"draw 0", "draw 1", "without", "with"} <= set(cond):
+            continue
+        both = set(cond["draw 0"]) & set(cond["draw 1"])  # the episodes each draw holds
+        cond = {c: {k: v for k, v in rows.items() if k in both} for c, rows in cond.items()}
+        (n, ge, g0, l0), (_, _, g1, l1) = _paired(cond, "draw 0"), _paired(cond, "draw 1")
+        exact_pct = 100 * sum(cond["with"][k]["success"] for k in cond["with"] if k in both) / max(n, 1)
+        pct = [100 * sum(cond[d][k]["success"] for k in both) / max(n, 1) for d in ("draw 0", "draw 1")]
+        ratio = (lambda g, e: f"{g / e:.2f}" if e > 0 else "-")
+        met = l0 + l1 <= max(1, (2 * n) // 30) and (ge <= 0 or g0 + g1 >= BAR_GAIN * 2 * ge)
+        met_all, tasks = met_all + met, tasks + 1
+        lines.append(f"| {task} | {policy.rsplit(':', 1)[-1]} | {n} | {exact_pct:.1f} | {pct[0]:.1f} / {pct[1]:.1f} | "
+                     f"{l0} / {l1} | {ratio(g0, ge)} / {ratio(g1, ge)} | **{ratio(g0 + g1, 2 * ge)}** | {l0 + l1} | "
+                     f"{'met' if met else 'not met'} |")
+    lines.append(f"| all | | | | | | | | | {met_all} of {tasks} |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], usage=__doc__.split("\n\n")[1].strip())
     ap.add_argument("rows", nargs="+", help="episodes.jsonl files or folders holding one, newest first")
     ap.add_argument("--oracle-rows", nargs="*", default=[], help="rows of which only the oracle ones are read")
     ap.add_argument("--seed-sets", nargs="*", type=int, default=None, help="only these seed sets (default: all)")
+    ap.add_argument("--second-draw", nargs="*", default=[], help="with-realistic rows of a second sensing-noise draw")
     args = ap.parse_args()
     if len(args.rows) < 2:
         sys.exit(__doc__)
@@ -106,7 +155,13 @@ def main() -> None:
     if args.seed_sets is not None:
         rows = [r for r in rows if r["seed_set"] in args.seed_sets]
     real = [r for r in rows if r["condition"] == "with-realistic"]
-    print(table(real, [r for r in rows if r["condition"] in ("without", "with", "oracle")]))
+    exact = [r for r in rows if r["condition"] in ("without", "with", "oracle")]
+    print(table(real, exact))
+    if args.second_draw:
+        second = [r for r in _rows(args.second_draw) if r["condition"] == "with-realistic"
+                  and (args.seed_sets is None or r["seed_set"] in args.seed_sets)]
+        print("\nTwo draws of the sensor's noise (the rows above, and --second-draw):\n")
+        print(draws_table(real, second, exact))
 
 
 if __name__ == "__main__":

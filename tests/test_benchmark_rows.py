@@ -111,3 +111,24 @@ def test_the_eleventh_rounds_changed_rows_are_the_ones_whose_grasp_moment_was_lo
     recorded = {k for k, r in new.items() if r.get("perception") is not None}
     assert looked and looked <= changed and changed & recorded == looked
     assert all(seed == 9004 for _, seed in changed - recorded)  # rows that record nothing: 9004's
+
+
+def test_sensing_table_judges_the_bar_on_two_noise_draws_together():
+    """``--second-draw``: each draw's realistic success and losses, and the bar over both draws'
+    episodes (twice the episodes: at most 2 losses in 60, 75 % of twice the exact gain)."""
+    r12, c12 = "docs/results/realistic_sensing_round12/dev", "docs/results/realistic_sensing_round12_seed1/round12_code"
+    out = subprocess.run([sys.executable, "benchmarks/sensing_table.py", f"{r12}/InsertPeg-v2", f"{r12}/PegInsertionSide-v1",
+                          "docs/results/realistic_sensing_round8/rings", "docs/results/realistic_sensing_round3/exact/v2",
+                          "docs/results/realistic_sensing_round3/exact/stock",
+                          "--second-draw", f"{c12}/s0", f"{c12}/peg_s0"], cwd=ROOT, capture_output=True, text=True,
+                         check=True).stdout
+    first, second = out.split("Two draws")
+    rows = [line.split("|") for line in second.splitlines() if line.startswith("| ") and "-v" in line.split("|")[1]]
+    assert [r[1].strip() for r in rows] == ["InsertPeg-v2", "PegInsertionSide-v1"]
+    single = {line.split("|")[1].strip(): line.split("|") for line in first.splitlines() if line.startswith("| ")}
+    for r in rows:
+        n, (l0, l1), both = int(r[3]), (int(v) for v in r[6].split("/")), int(r[9])
+        assert n == 30 and both == l0 + l1
+        assert l0 == int(single[r[1].strip()][8].split("/")[1])  # draw 0 is the first table's realistic rows
+        kept = float(r[8].strip(" *"))
+        assert r[10].strip() == ("met" if both <= 2 and kept >= 0.75 else "not met")

@@ -59,8 +59,22 @@ def agreement(model: ObjectModel, view: ObjectView, dilate_px: int = 2, min_shar
 
 
 #: How much smaller (m) than the part o_t(g)-W saw a whole view's object may read on a repaired
-#: view (its outline is a pixel or two off).
+#: view (its outline is a pixel or two off: about 2 px of o_t(g)-W's, 1.8 mm a pixel on a ring
+#: 11 cm below the hand camera), before the earlier view's own pixels (:func:`cover_tolerance`).
 COVER_TOLERANCE = 0.004
+
+
+def cover_tolerance(pixel: float) -> float:
+    """:data:`COVER_TOLERANCE` and a pixel more on each side of the earlier, whole view, whose
+    pixel spans ``pixel`` (m) at the object: seen from higher up, a noisy outline's pixel or two
+    is more than o_t(g)-W's. With the fixed 4 mm alone, InsertPeg-v2's ring seen whole 20 steps
+    back (3.6 mm a pixel) read 53.3 x 51.7 mm against the cut-off part's 58.4 x 57.7 (the ring is
+    55 mm square) and was refused: the frame stayed the cut-off one, which the second look cannot
+    register onto, and the re-grasp went where the ring had been before the approach pushed it
+    6-12 mm (16 of 144 re-grasps over two noise draws of round 12's 80 episodes, 2 of them
+    successes; docs/sensing.md, item 12). A crescent of a rim (48 x 22 mm against 52, seen 2-3 mm
+    a pixel) stays refused."""
+    return COVER_TOLERANCE + 2 * pixel
 
 
 def covers(whole: ObjectFrame, part: ObjectFrame, tolerance: float = COVER_TOLERANCE) -> bool:
@@ -94,9 +108,10 @@ REPAIRED_POOL_STEPS = (1, 2)
 def _views_back(render: Callable[[int], object], steps, model: ObjectModel, target_id: int, robot_ids: np.ndarray,
                 tcp: np.ndarray, min_pixels: int, min_agreement: float, stability=None):
     """(step, the target's model there, as :meth:`ObjectModel.before_grasp` scores a grasp at
-    ``tcp``) for each frame ``render(step)``, ``steps`` in order, that shows at least
-    ``min_pixels`` of it; it stops at a frame that is missing or into whose mask ``model``'s points
-    do not fall (:func:`agreement`: the object moved)."""
+    ``tcp``, and the span (m) of one of that frame's pixels at the object's median depth) for each
+    frame ``render(step)``, ``steps`` in order, that shows at least ``min_pixels`` of it; it stops
+    at a frame that is missing or into whose mask ``model``'s points do not fall
+    (:func:`agreement`: the object moved)."""
     for step in steps:
         shot = render(int(step))
         if shot is None:
@@ -108,7 +123,9 @@ def _views_back(render: Callable[[int], object], steps, model: ObjectModel, targ
         view = ObjectView.from_frame(shot, mask)
         if agreement(model, view) < min_agreement:
             return
-        yield int(step), ObjectModel.before_grasp(view, seg, robot_ids, tcp, stability)
+        depth = view.depth[mask & (view.depth > 0)]
+        pixel = float(np.median(depth)) / float(view.intrinsic[0, 0]) if len(depth) else 0.0
+        yield int(step), ObjectModel.before_grasp(view, seg, robot_ids, tcp, stability), pixel
 
 
 def pooled(render: Callable[[int], object], k: int, whole: ObjectFrame, model: ObjectModel, part: ObjectFrame,
@@ -120,12 +137,13 @@ def pooled(render: Callable[[int], object], k: int, whole: ObjectFrame, model: O
     onto them: :func:`.look_again.registered_motion`); the span of its ends follows the centre, so
     the ends stay where ``whole`` saw them."""
     centres, points = [whole.center], [whole.points]
-    for _, wide in _views_back(render, [k + int(e) for e in steps], model, target_id, robot_ids, tcp, min_pixels,
-                               min_agreement, stability):
+    for _, wide, pixel in _views_back(render, [k + int(e) for e in steps], model, target_id, robot_ids, tcp, min_pixels,
+                                      min_agreement, stability):
         if not wide.complete:
             continue
         other = ObjectFrame.from_model(wide)
-        if other.circle != whole.circle or other.period_deg != whole.period_deg or not covers(other, part):
+        if other.circle != whole.circle or other.period_deg != whole.period_deg \
+                or not covers(other, part, cover_tolerance(pixel)):
             continue
         other = along_part_axes(other, wide, part)
         centres.append(other.center)
@@ -181,8 +199,8 @@ def neighbour_frames(render: Callable[[int], object], model: ObjectModel, target
                      steps=REPAIRED_VOTE_STEPS) -> list[ObjectFrame]:
     """The frames ``steps`` before o_t(g)-W (``model``) that see the object where it was, as
     fitted: what :func:`vote` and :func:`centred_with_neighbours` read."""
-    return [ObjectFrame.from_model(m) for _, m in _views_back(render, steps, model, target_id, robot_ids, tcp,
-                                                              min_pixels, min_agreement, stability)]
+    return [ObjectFrame.from_model(m) for _, m, _ in _views_back(render, steps, model, target_id, robot_ids, tcp,
+                                                                 min_pixels, min_agreement, stability)]
 
 
 def vote(frame: ObjectFrame, neighbours: list[ObjectFrame]) -> ObjectFrame:
@@ -270,12 +288,12 @@ def look_back(render: Callable[[int], object], target_id: int, robot_ids: np.nda
         return centred_with_neighbours(frame, model, neighbours), None
     elongated = frame.period_deg == 180.0 and frame.polarity and not frame.circle
     others, used = [], None
-    for k, wide in _views_back(render, steps, model, target_id, robot_ids, tcp, min_pixels, min_agreement, stability):
+    for k, wide, pixel in _views_back(render, steps, model, target_id, robot_ids, tcp, min_pixels, min_agreement, stability):
         if wide.complete:
             whole = ObjectFrame.from_model(wide)
             if not wide.robust:
                 return whole, int(k)
-            if covers(whole, frame) and whole.circle == frame.circle:
+            if covers(whole, frame, cover_tolerance(pixel)) and whole.circle == frame.circle:
                 return pooled(extra, int(k), along_part_axes(whole, wide, frame), model, frame, target_id, robot_ids,
                               tcp, min_pixels, min_agreement, stability), int(k)
             # A noisy view's "whole" object smaller than the part o_t(g)-W saw is not whole; nor is
