@@ -98,27 +98,17 @@ def table(realistic: list[dict], exact: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def _paired(cond: dict, realistic: str) -> tuple[int, int, int, int]:
-    """(episodes, successes without, gain with exact sensing, with realistic) and the realistic
-    condition's successes lost, over the episodes ``cond`` holds under all three conditions."""
-    keys = sorted(set(cond[realistic]) & set(cond["without"]) & set(cond["with"]))
-    w = sum(cond["without"][k]["success"] for k in keys)
-    gain_e = sum(cond["with"][k]["success"] for k in keys) - w
-    gain_r = sum(cond[realistic][k]["success"] for k in keys) - w
-    lost = sum(cond["without"][k]["success"] and not cond[realistic][k]["success"] for k in keys)
-    return len(keys), gain_e, gain_r, lost
-
-
 def draws_table(first: list[dict], second: list[dict], exact: list[dict]) -> str:
     """Per task, the realistic rows of two sensing-noise draws against the same exact rows: each
     draw's success, losses (S->F against without) and share of the exact gain, and the bar over
-    both draws' episodes together (at most one loss in 30, at least :data:`BAR_GAIN` of the gain)."""
-    by = defaultdict(dict)
-    for r in exact:
-        by[(r["task"], r["policy"])].setdefault(r["condition"], {})[(r["seed_set"], r["episode"])] = r
-    for name, rows in (("draw 0", first), ("draw 1", second)):
+    both draws' episodes together (at most one loss in 30, at least :data:`BAR_GAIN` of the gain),
+    over the episodes both draws and both exact conditions hold."""
+    by = defaultdict(dict)  # (task, policy) -> condition or draw -> {(seed_set, episode): success}
+    for name, rows in (("exact", exact), ("draw 0", first), ("draw 1", second)):
         for r in rows:
-            by[(r["task"], r["policy"])].setdefault(name, {})[(r["seed_set"], r["episode"])] = r
+            cond = r["condition"] if name == "exact" else name
+            by[(r["task"], r["policy"])].setdefault(cond, {})[(r["seed_set"], r["episode"])] = bool(r["success"])
+    ratio = (lambda g, e: f"{g / e:.2f}" if e > 0 else "-")  # noqa: E731
     lines = ["| task | policy | n per draw | with, exact | realistic, draw 0 / draw 1 | lost, draw 0 / draw 1 | "
              "gain kept, draw 0 / draw 1 | gain kept, both | lost, both | issue 30's bar, both draws |",
              "|---|---|---|---|---|---|---|---|---|---|"]
@@ -126,17 +116,17 @@ def draws_table(first: list[dict], second: list[dict], exact: list[dict]) -> str
     for (task, policy), cond in sorted(by.items()):
         if not {"draw 0", "draw 1", "without", "with"} <= set(cond):
             continue
-        both = set(cond["draw 0"]) & set(cond["draw 1"])  # the episodes each draw holds
-        cond = {c: {k: v for k, v in rows.items() if k in both} for c, rows in cond.items()}
-        (n, ge, g0, l0), (_, _, g1, l1) = _paired(cond, "draw 0"), _paired(cond, "draw 1")
-        exact_pct = 100 * sum(cond["with"][k]["success"] for k in cond["with"] if k in both) / max(n, 1)
-        pct = [100 * sum(cond[d][k]["success"] for k in both) / max(n, 1) for d in ("draw 0", "draw 1")]
-        ratio = (lambda g, e: f"{g / e:.2f}" if e > 0 else "-")
-        met = l0 + l1 <= max(1, (2 * n) // 30) and (ge <= 0 or g0 + g1 >= BAR_GAIN * 2 * ge)
+        keys = set(cond["draw 0"]) & set(cond["draw 1"]) & set(cond["without"]) & set(cond["with"])
+        n = len(keys)
+        s = {c: sum(cond[c][k] for k in keys) for c in ("without", "with", "draw 0", "draw 1")}
+        lost = [sum(cond["without"][k] and not cond[d][k] for k in keys) for d in ("draw 0", "draw 1")]
+        ge, (g0, g1) = s["with"] - s["without"], (s[d] - s["without"] for d in ("draw 0", "draw 1"))
+        met = sum(lost) <= max(1, (2 * n) // 30) and (ge <= 0 or g0 + g1 >= BAR_GAIN * 2 * ge)
         met_all, tasks = met_all + met, tasks + 1
-        lines.append(f"| {task} | {policy.rsplit(':', 1)[-1]} | {n} | {exact_pct:.1f} | {pct[0]:.1f} / {pct[1]:.1f} | "
-                     f"{l0} / {l1} | {ratio(g0, ge)} / {ratio(g1, ge)} | **{ratio(g0 + g1, 2 * ge)}** | {l0 + l1} | "
-                     f"{'met' if met else 'not met'} |")
+        pct = {c: f"{100 * v / max(n, 1):.1f}" for c, v in s.items()}
+        lines.append(f"| {task} | {policy.rsplit(':', 1)[-1]} | {n} | {pct['with']} | {pct['draw 0']} / {pct['draw 1']} | "
+                     f"{lost[0]} / {lost[1]} | {ratio(g0, ge)} / {ratio(g1, ge)} | **{ratio(g0 + g1, 2 * ge)}** | "
+                     f"{sum(lost)} | {'met' if met else 'not met'} |")
     lines.append(f"| all | | | | | | | | | {met_all} of {tasks} |")
     return "\n".join(lines)
 
