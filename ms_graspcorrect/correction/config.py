@@ -37,8 +37,12 @@ class ExecutionConfig:
             some objects 7-80 mm before its jaws close), by more than ``look_again_shift`` (m) or
             ``look_again_turn_deg``; only when both views show the whole object (or its rim).
         max_rise: keep the policy's grasp when the object's top rose more than this (m) between
-            o_t(g)-W and o_t(g) (:func:`.look_again.object_rise`: a jaw on a rim tipped it up,
+            o_t(g)-W and o_t(g) (:func:`.tipping.object_rise`: a jaw on a rim tipped it up,
             and letting go would drop it); ``None``: never.
+        max_tip_deg: keep it too when the plane the object's top rests in (a cup's rim) tilted more
+            than this (deg) further between the two while its top rose more than ``min_tip_rise``
+            (m) (:func:`.tipping.tipped`: past about 25 deg a tipped cup's top stops rising, and
+            StackCups-v2's cups tipped 35-44 deg fell when the hook let go); ``None``: never.
         descend_steps, settle_steps, close_steps: control steps of the final descent, of holding
             still before closing, and of closing.
     """
@@ -53,6 +57,8 @@ class ExecutionConfig:
     look_again_shift: float = 0.002
     look_again_turn_deg: float = 3.0
     max_rise: float | None = 0.012
+    max_tip_deg: float | None = 30.0
+    min_tip_rise: float = 0.004
     descend_steps: int = 10
     settle_steps: int = 3
     close_steps: int = 8

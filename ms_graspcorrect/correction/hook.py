@@ -59,7 +59,8 @@ from .recording import OUTER_RECORDER_MESSAGE, outer_recorder
 from .records import CorrectionRecord, RecordWriter
 from .routes import ActionRoute, is_learned, is_reference, make_route
 from .seeing import HookEyes
-from .look_again import follow_object, object_rise
+from .look_again import follow_object
+from .tipping import tipped
 from .twin_env import TwinEnv
 from .snapshots import SnapshotRing
 from .stability import ObjectModel
@@ -309,9 +310,9 @@ class GraspCorrect(gym.Wrapper):
                     choice, rec.chosen_grasp, rec.reason = over, over.chosen, over.reason
             if choice.keep:
                 return None
-            rise = None if c.max_rise is None else object_rise(view, ObjectView.from_frame(frame, frame.segmentation[0] == target_id))
-            if rise is not None and rise > c.max_rise:
-                rec.reason = f"object-tipped: its top rose {1000 * rise:.0f} mm by t(g); letting go would drop it ({rec.reason})"
+            tip = tipped(view, ObjectView.from_frame(frame, frame.segmentation[0] == target_id), c.execution)
+            if tip:
+                rec.reason = f"{tip} ({rec.reason})"
                 return None
             if self.eyes.second_view_keeps(self.env, self.snapshots, self.twin, b, c.pre_frame == "shadow", rec,
                                            lambda f: self._gate(f, target_id, tcp, b)):

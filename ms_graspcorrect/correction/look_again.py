@@ -191,24 +191,6 @@ def registered_motion(before, model: ObjectModel, max_rms: float = 0.0025, min_i
     return shift, float(np.degrees(np.arctan2(r_inv[1, 0], r_inv[0, 0])))
 
 
-def object_top(view: ObjectView, min_pixels: int = 12) -> float | None:
-    """Height (m) of the object's top in one view: the 98th percentile of its back-projected
-    pixels' z, or ``None`` under ``min_pixels`` of them."""
-    ys, xs = np.nonzero(view.mask & (view.depth > 0))
-    if len(xs) < min_pixels:
-        return None
-    return float(np.percentile(view.backproject(np.stack([xs, ys], -1), view.depth[ys, xs])[:, 2], 98))
-
-
-def object_rise(before: ObjectView, after: ObjectView) -> float | None:
-    """How far the object's top rose from ``before`` (o_t(g)-W) to ``after`` (o_t(g)): a jaw that
-    came down on a cup's rim tips the cup up before the jaws close, and opening the hand then lets
-    it fall over (StackCups-v2: 7 of 7 successes the hook broke). ``None`` when either view has
-    too little of it."""
-    top0, top1 = object_top(before), object_top(after)
-    return None if top0 is None or top1 is None else top1 - top0
-
-
 def object_motion(before, after, ends: bool = True) -> tuple[np.ndarray, float]:
     """The object's move in the horizontal plane between two of its frames
     (:class:`~.grasp_prior.ObjectFrame`): (translation of its centre (2,), turn in deg about the

@@ -292,42 +292,6 @@ def test_a_kept_grasp_is_one_grasp_moment_even_when_more_are_allowed():
         env.close()
 
 
-def test_a_cup_tipped_up_by_a_jaw_is_seen_to_rise():
-    """object_rise on two real renders: a StackCups-v2 cup tilted 20 deg about its base's edge
-    rises past the hook's max_rise; the same cup untouched does not rise."""
-    import math
-
-    import torch
-    from mani_skill.utils.structs.pose import Pose
-
-    from ms_graspcorrect.cameras import capture
-    from ms_graspcorrect.correction.look_again import object_rise
-    from ms_graspcorrect.detection.geometry import ObjectView
-
-    env = make_env("StackCups-v2", obs_mode="state")
-    try:
-        env.reset(seed=0)
-        u = env.unwrapped
-        cup = u.cups[int(u._target_actors()[1][0])]
-        seg_id = int(cup.per_scene_id[0])
-
-        def view():
-            frame = capture(env, ["top_camera"])["top_camera"][0]
-            return ObjectView.from_frame(frame, frame.segmentation[0] == seg_id)
-
-        upright = view()
-        assert abs(object_rise(upright, view())) < 0.002
-        a = math.radians(20)
-        p = cup.pose.p.clone()
-        p[:, 0] += u.BOTTOM_R * (1 - math.cos(a))
-        p[:, 2] += u.BOTTOM_R * math.sin(a)
-        tilt = torch.tensor([[math.cos(a / 2), 0.0, math.sin(a / 2), 0.0]])
-        cup.set_pose(Pose.create_from_pq(p=p, q=tilt))
-        assert object_rise(upright, view()) > CorrectionConfig().max_rise
-    finally:
-        env.close()
-
-
 def test_a_kept_grasp_leaves_the_episode_exactly_as_the_policy_alone():
     """o_t(g)-W is rendered in a twin env (the shadow), so a grasp the gate keeps is the policy's
     bit for bit: every later TCP pose and the cube's final pose equal the unhooked run's."""
