@@ -21,13 +21,17 @@ import numpy as np
 from ms_graspcorrect.detection.geometry import ObjectView
 
 
+def _points(view: ObjectView, min_pixels: int) -> np.ndarray | None:
+    """(N, 3) world points of the object's pixels with depth, or ``None`` under ``min_pixels``."""
+    ys, xs = np.nonzero(view.mask & (view.depth > 0))
+    return None if len(xs) < min_pixels else view.backproject(np.stack([xs, ys], -1), view.depth[ys, xs])
+
+
 def object_top(view: ObjectView, min_pixels: int = 12) -> float | None:
     """Height (m) of the object's top in one view: the 98th percentile of its back-projected
     pixels' z, or ``None`` under ``min_pixels`` of them."""
-    ys, xs = np.nonzero(view.mask & (view.depth > 0))
-    if len(xs) < min_pixels:
-        return None
-    return float(np.percentile(view.backproject(np.stack([xs, ys], -1), view.depth[ys, xs])[:, 2], 98))
+    p = _points(view, min_pixels)
+    return None if p is None else float(np.percentile(p[:, 2], 98))
 
 
 def object_rise(before: ObjectView, after: ObjectView) -> float | None:
@@ -64,10 +68,9 @@ def top_tilt(view: ObjectView, tolerance: float = 0.002, above_share: float = 0.
     the most points within ``tolerance`` (m) of it is the top (a cup's rim, a block's face),
     refitted to those points by least squares. Deterministic: over ``max_points`` points, a
     fixed subset."""
-    ys, xs = np.nonzero(view.mask & (view.depth > 0))
-    if len(xs) < min_pixels:
+    p = _points(view, min_pixels)
+    if p is None:
         return None
-    p = view.backproject(np.stack([xs, ys], -1), view.depth[ys, xs])
     if len(p) > max_points:
         p = p[np.random.default_rng(0).choice(len(p), max_points, replace=False)]
     h = p @ _NORMALS.T  # (points, normals): each point's height along each normal
@@ -95,8 +98,11 @@ def tipped(before: ObjectView, after: ObjectView, config) -> str | None:
         return f"object-tipped: its top rose {1000 * rise:.0f} mm by t(g); letting go would drop it"
     if max_tip_deg is None or rise <= config.min_tip_rise:
         return None
-    tilt, tilt0 = top_tilt(after), top_tilt(before)
-    if tilt is None or tilt - (tilt0 or 0.0) <= max_tip_deg:
+    tilt = top_tilt(after)
+    if tilt is None or tilt <= max_tip_deg:  # no tilt before can make it more: o_t(g)-W's not read
+        return None
+    tilt0 = top_tilt(before)
+    if tilt - (tilt0 or 0.0) <= max_tip_deg:
         return None
     return (f"object-tipped: its top tilted from {tilt0 or 0.0:.0f} to {tilt:.0f} deg and rose {1000 * rise:.0f} mm "
             "by t(g); letting go would drop it")
